@@ -1,0 +1,137 @@
+"""Single-sheet surface mesh of one scan (SPEC §2, Eqs. 3-5).
+
+Construction: a **view-sphere α-mesh**. Every point of one scan is visible from the
+sensor origin ``o``, so the sensed surface is a height field over the sphere of viewing
+directions. We
+
+1. project the points on the unit sphere around ``o`` (``u_i = (p_i - o) / |p_i - o|``);
+2. take the convex hull of the ``u_i`` (qhull): its facets are exactly the spherical
+   Delaunay triangulation of the directions. It is one sheet by construction (each
+   viewing direction is covered at most once), it wraps around 360° sweeps without a
+   seam, and it has no trouble with coplanar voxel lattices, on which a 3-D Delaunay of
+   the points themselves fails (a flat floor is coplanar in 3-D, never on the sphere);
+3. lift each triangle back to its 3-D points and keep it when the radius of its smallest
+   enclosing ball is at most α (the circumradius for acute triangles, half the longest
+   side for obtuse ones). That is the filtration value of a triangle in the α-complex:
+   the paper's α-complex keeps a triangle whose empty α-ball exists; here emptiness is
+   taken from the view-sphere Delaunay property instead of the 3-D one, which is what
+   removes the second (hidden) side that a 3-D α-shape of a thin sample returns
+   (SPEC §2: about 2x the true area). A triangle that bridges two objects spans their
+   depth gap, so gaps wider than 2α are never bridged;
+4. refine faces by area and side length (Eqs. 4-5, SPEC §2's decision): ``"strict"`` keeps
+   a face iff ``A <= T_A`` and ``max(L) <= T_L``; ``"paper"`` is the literal
+   ``A <= T_A or min(L) <= T_L``.
+
+Cost: the hull is O(n log n); everything else is vectorised O(n). Clouds fused from
+several viewpoints are outside this construction's guarantees (any origin still gives a
+single sheet, but surfaces hidden from it are lost).
+
+Faces are wound so that their normal ``(v2 - v1) x (v3 - v1)`` points towards the sensor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import ConvexHull, QhullError
+
+__all__ = ["Mesh", "view_sphere_mesh", "refine_faces", "face_geometry", "FaceGeometry"]
+
+
+@dataclass(frozen=True, slots=True)
+class Mesh:
+    """A triangle mesh."""
+
+    vertices: NDArray[np.float64]  # (V, 3) [m], world frame
+    faces: NDArray[np.int64]       # (F, 3) rows of `vertices`, wound so the normal faces the sensor
+
+    @property
+    def n_faces(self) -> int:
+        return int(len(self.faces))
+
+
+@dataclass(frozen=True, slots=True)
+class FaceGeometry:
+    """Per-face quantities (Eqs. 4-6)."""
+
+    normal: NDArray[np.float64]    # (F, 3) unit normals, towards the sensor
+    area: NDArray[np.float64]      # (F,) [m^2]
+    centroid: NDArray[np.float64]  # (F, 3) [m]
+    edges: NDArray[np.float64]     # (F, 3) side lengths |v1v2|, |v1v3|, |v2v3| [m]
+
+
+def face_geometry(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> FaceGeometry:
+    """Normals, areas, centroids and side lengths of the faces (Eqs. 4-6)."""
+    v1, v2, v3 = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    e12, e13, e23 = v2 - v1, v3 - v1, v3 - v2
+    cross = np.cross(e12, e13)
+    twice_area = np.linalg.norm(cross, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normal = np.where(twice_area[:, None] > 0, cross / twice_area[:, None], 0.0)
+    edges = np.stack([np.linalg.norm(e12, axis=1), np.linalg.norm(e13, axis=1), np.linalg.norm(e23, axis=1)], axis=1)
+    return FaceGeometry(normal=normal, area=0.5 * twice_area, centroid=(v1 + v2 + v3) / 3.0, edges=edges)
+
+
+def _enclosing_radius(edges: NDArray[np.float64], area: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Radius of the smallest ball enclosing each triangle [m]."""
+    a2 = edges ** 2
+    longest2 = a2.max(axis=1)
+    obtuse = 2.0 * longest2 >= a2.sum(axis=1)  # longest^2 >= sum of the other two squares
+    with np.errstate(invalid="ignore", divide="ignore"):
+        circum = edges.prod(axis=1) / (4.0 * area)
+    return np.where(obtuse | ~(area > 0), 0.5 * np.sqrt(longest2), circum)
+
+
+def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float) -> Mesh:
+    """Single-sheet mesh of points seen from ``origin``, keeping triangles of enclosing radius <= alpha.
+
+    Parameters
+    ----------
+    points : (K, 3) ndarray
+        Distinct points [m] (e.g. voxel centroids), world frame.
+    origin : (3,) array
+        The sensor origin [m] in the same frame.
+    alpha : float
+        Largest enclosing-ball radius of a kept triangle [m].
+
+    Returns
+    -------
+    Mesh
+        ``vertices`` is ``points`` itself (unused points have no face); faces point at ``origin``.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    o = np.asarray(origin, dtype=np.float64)
+    empty = Mesh(vertices=pts, faces=np.empty((0, 3), dtype=np.int64))
+    d = pts - o
+    r = np.linalg.norm(d, axis=1)
+    ok = r > 1e-9
+    if ok.sum() < 4:
+        return empty
+    idx = np.flatnonzero(ok)
+    u = d[ok] / r[ok, None]
+    try:
+        hull = ConvexHull(u)
+    except QhullError:
+        return empty  # all directions on one great circle (e.g. one lidar ring): no surface
+    tri = idx[hull.simplices.astype(np.int64)]
+    geo = face_geometry(pts, tri)
+    keep = (geo.area > 0) & (_enclosing_radius(geo.edges, geo.area) <= alpha)
+    tri = tri[keep]
+    normal = geo.normal[keep]
+    towards = np.einsum("ij,ij->i", normal, o - geo.centroid[keep])
+    flip = towards < 0
+    tri[flip] = tri[flip][:, [0, 2, 1]]
+    return Mesh(vertices=pts, faces=np.ascontiguousarray(tri))
+
+
+def refine_faces(geo: FaceGeometry, max_area: float, max_edge: float,
+                 rule: Literal["strict", "paper"] = "strict") -> NDArray[np.bool_]:
+    """Mask of the faces kept by the refinement of Eqs. 4-5 (SPEC §2 decision for 'strict')."""
+    if rule == "strict":
+        return (geo.area <= max_area) & (geo.edges.max(axis=1) <= max_edge)
+    if rule == "paper":
+        return (geo.area <= max_area) | (geo.edges.min(axis=1) <= max_edge)
+    raise ValueError(f"`refine_rule` must be 'strict' or 'paper', got {rule!r}")

@@ -1,0 +1,217 @@
+"""``analyze``: one scan through every stage of SPEC §0-7 (and the gridded layers).
+
+This module only composes the stages (``transform``, ``voxel``, ``mesh``, ``slope``,
+``roughness``, ``plane``, ``ellipse``, ``layers``, ``report``); it holds no method of its own.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .ellipse import ModeResult, place_modes
+from .errors import EmptyCloudError, InvalidInputError
+from .mesh import Mesh, face_geometry, refine_faces, view_sphere_mesh
+from .params import Params
+from .plane import FieldOfView, VirtualPlane, virtual_plane
+from .report import build_report
+from .robot import RobotProfile
+from .roughness import face_roughness
+from .slope import slope_deg, smooth_normals
+from .transform import heading_frame, pose_to_matrix, transform_points
+from .voxel import VoxelResult, range_mask, voxel_filter
+
+__all__ = ["Analysis", "analyze"]
+
+
+@dataclass(slots=True)
+class Analysis:
+    """Every stage's product for one scan. World frame (the pose's frame) unless said; metres, degrees in ``_deg``."""
+
+    params: Params
+    robot: RobotProfile
+    base_pose: NDArray[np.float64]        # (4, 4) T_world_base
+    sensor_to_base: NDArray[np.float64]   # (4, 4) T_base_sensor
+    sensor_pose: NDArray[np.float64]      # (4, 4) T_world_sensor
+    heading: NDArray[np.float64]          # (4, 4) T_world_heading (SPEC §0)
+    direction: float                      # heading yaw [rad] in the world
+    sensor_origin: NDArray[np.float64]    # (3,) [m]
+    counts: dict[str, int]                # raw, finite, in_range
+    voxel: VoxelResult                    # §1, points in the world frame
+    mesh: Mesh                            # §2, refined faces, normals towards the sensor
+    face_normal_raw: NDArray[np.float64]  # (F, 3) unit face normals
+    face_normal: NDArray[np.float64]      # (F, 3) unit noise-smoothed normals (§3), used for slope
+    face_area_m2: NDArray[np.float64]     # (F,)
+    face_centroid: NDArray[np.float64]    # (F, 3)
+    face_slope_deg: NDArray[np.float64]   # (F,) 0..180
+    centroid_mesh: Mesh                   # §4, vertices = centroids of the faces in centroid_vertex_face
+    centroid_vertex_face: NDArray[np.int64]  # (C,) face of `mesh` behind each centroid vertex
+    face_roughness: NDArray[np.float64]        # (G,) per centroid-mesh face, 0..1
+    face_roughness_paper: NDArray[np.float64]  # (G,) per centroid-mesh face, 0..0.943
+    fov: FieldOfView                      # scanned field of view (sensor frame)
+    plane: VirtualPlane                   # §5-6
+    modes: list[ModeResult]               # §7, in the robot's order of preference
+    recommended_mode: str | None
+    grid: dict[str, Any] | None = None    # layer grid metadata (sre.layers)
+    layers: dict[str, NDArray[Any]] = field(default_factory=dict)
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    report: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def cloud_world(self) -> NDArray[np.float64]:
+        """(K, 3) voxel-filtered cloud P_vfc [m], world frame."""
+        return self.voxel.points
+
+    @property
+    def box_points(self) -> NDArray[np.float64]:
+        """(M, 2) projected points (y, z) on the virtual plane [m], heading frame."""
+        return self.plane.projected
+
+    def mode(self, name: str) -> ModeResult:
+        for m in self.modes:
+            if m.name == name:
+                return m
+        raise KeyError(f"no mode {name!r}; modes: {[m.name for m in self.modes]}")
+
+
+def _as_points(points: ArrayLike) -> NDArray[np.float64]:
+    if isinstance(points, (str, bytes)):
+        raise InvalidInputError("`points` must be an (N, 3) numeric array, got a string", field="points")
+    try:
+        arr = np.asarray(points)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"`points` must be an (N, 3) numeric array: {exc}", field="points") from exc
+    if arr.dtype.kind not in "fiu":
+        raise InvalidInputError(f"`points` must be a real numeric array (float or int), got dtype {arr.dtype}",
+                                field="points")
+    if arr.ndim != 2 or arr.shape[1] < 3:
+        raise InvalidInputError(f"`points` must have shape (N, 3) or (N, k >= 3), got {arr.shape}", field="points")
+    if arr.shape[0] == 0:
+        raise EmptyCloudError("`points` is empty", field="points")
+    return np.ascontiguousarray(arr[:, :3], dtype=np.float64)
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        yield
+        self.ms[name] = self.ms.get(name, 0.0) + (time.perf_counter() - t0) * 1e3
+
+
+def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, direction: float | None = None,
+            robot: RobotProfile | Mapping[str, Any] | list[Any] | None = None,
+            params: Params | Mapping[str, Any] | None = None, grid: Mapping[str, Any] | bool | None = None,
+            sensor_fov: Mapping[str, Any] | None = None) -> Analysis:
+    """Run the SRE pipeline (SPEC §0-7, plus gridded layers) on one scan.
+
+    Parameters
+    ----------
+    points : (N, k >= 3) array_like of float
+        x, y, z [m] in the sensor frame (extra columns are ignored). Non-finite rows and
+        rows outside ``[r_min, r_max]`` of the sensor origin are dropped and counted.
+    pose : pose, optional
+        T_world_base: a 4 x 4 matrix or ``{"position", "orientation" (qx, qy, qz, qw) | "rpy"}``
+        (see :mod:`sre.transform`). Must carry the IMU's roll and pitch: slopes are
+        measured against world z. Default identity.
+    sensor_to_base : pose, optional
+        T_base_sensor, same forms. Default identity.
+    direction : float, optional
+        Direction of motion as a world yaw [rad]; default the base's yaw.
+    robot : RobotProfile or mapping or list of modes, optional
+        Locomotion modes in order of preference; default the paper's humanoid (walk, crawl).
+    params : Params or mapping, optional
+        Analysis parameters by name (:class:`sre.params.Params`); unknown names raise.
+    grid : mapping or bool, optional
+        Layer grid ``{"size": [x, y], "resolution": r, "yaw_bins": n}`` (:class:`sre.layers.GridSpec`);
+        None = the defaults, False = no layers.
+    sensor_fov : mapping, optional
+        The sensor's field of view ``{"elevation_deg": (lo, hi), "azimuth_deg": (lo, hi)}`` in
+        the sensor frame; default: estimated from the returns (SPEC §6).
+
+    Returns
+    -------
+    Analysis
+
+    Raises
+    ------
+    InvalidInputError
+        Malformed points, poses, parameters or robot profile (subclasses say which).
+    EmptyCloudError
+        No finite point within range.
+    """
+    clock = _Clock()
+    t_start = time.perf_counter()
+    with clock.stage("transform"):
+        p = Params.from_mapping(params)
+        rob = RobotProfile.from_any(robot)
+        pts = _as_points(points)
+        T_wb = pose_to_matrix(pose, "pose")
+        T_bs = pose_to_matrix(sensor_to_base, "sensor_to_base")
+        T_ws = T_wb @ T_bs
+        T_wh = heading_frame(T_wb, direction)
+        fov_given = FieldOfView.from_mapping(sensor_fov) if sensor_fov is not None else None
+        finite, kept = range_mask(pts, p.r_min, p.r_max)
+        counts = {"raw": int(len(pts)), "finite": int(finite.sum()), "in_range": int(kept.sum())}
+        if counts["in_range"] == 0:
+            why = "no finite point" if counts["finite"] == 0 else f"no point within [{p.r_min}, {p.r_max}] m"
+            raise EmptyCloudError(f"`points` has {why} of {counts['raw']} rows", field="points")
+        pts_s = pts[kept]
+        pts_w = transform_points(T_ws, pts_s)
+        origin = T_ws[:3, 3].copy()
+    with clock.stage("voxel"):
+        vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode)
+    with clock.stage("mesh"):
+        raw_mesh = view_sphere_mesh(vox.points, origin, p.alpha)
+        geo = face_geometry(raw_mesh.vertices, raw_mesh.faces)
+        keep = refine_faces(geo, p.max_face_area, p.face_edge_limit, p.refine_rule)
+        mesh = Mesh(vertices=raw_mesh.vertices, faces=raw_mesh.faces[keep])
+        normal_raw, area, centroid = geo.normal[keep], geo.area[keep], geo.centroid[keep]
+    with clock.stage("slope"):
+        normal = smooth_normals(centroid, normal_raw, area, p.normal_radius)
+        slope = slope_deg(normal)
+    with clock.stage("roughness"):
+        c_raw = view_sphere_mesh(centroid, origin, p.centroid_alpha_m)
+        c_geo = face_geometry(c_raw.vertices, c_raw.faces)
+        c_keep = refine_faces(c_geo, p.max_face_area, 2.0 * p.centroid_alpha_m if p.max_face_edge is None
+                              else p.max_face_edge, p.refine_rule)
+        c_mesh = Mesh(vertices=centroid, faces=c_raw.faces[c_keep])
+        rough, rough_paper = face_roughness(normal, c_mesh.faces)
+    with clock.stage("plane"):
+        if fov_given is not None:
+            fov = fov_given
+        else:
+            d = pts_s / np.linalg.norm(pts_s, axis=1, keepdims=True)
+            fov = FieldOfView.from_returns(d, T_ws[:3, :3].T @ np.array([0.0, 0.0, 1.0]))
+        plane = virtual_plane(vox.points, T_wh, T_ws, p, fov)
+    with clock.stage("ellipse"):
+        modes = place_modes(plane, rob, p)
+        recommended = next((m.name for m in modes if m.feasible), None)
+    result = Analysis(
+        params=p, robot=rob, base_pose=T_wb, sensor_to_base=T_bs, sensor_pose=T_ws, heading=T_wh,
+        direction=float(np.arctan2(T_wh[1, 0], T_wh[0, 0])), sensor_origin=origin, counts=counts, voxel=vox,
+        mesh=mesh, face_normal_raw=normal_raw, face_normal=normal, face_area_m2=area, face_centroid=centroid,
+        face_slope_deg=slope, centroid_mesh=c_mesh, centroid_vertex_face=np.arange(len(centroid), dtype=np.int64),
+        face_roughness=rough, face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=modes,
+        recommended_mode=recommended)
+    if grid is not False:
+        with clock.stage("layers"):
+            from .layers import GridSpec, compute_layers
+
+            spec = GridSpec.from_mapping(None if grid is True else grid)
+            lr = compute_layers(result, rob, spec, (float(T_wb[0, 3]), float(T_wb[1, 3])))
+            result.grid, result.layers = lr.grid, lr.layers
+    clock.ms["total"] = (time.perf_counter() - t_start) * 1e3
+    result.timings_ms = clock.ms
+    with clock.stage("report"):
+        result.report = build_report(result)
+    result.report["timings_ms"]["report"] = round(clock.ms["report"], 3)
+    return result

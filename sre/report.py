@@ -1,0 +1,96 @@
+"""The analysis report: the paper's statistics (§4.2-4.9, Table 1) as a plain, JSON-serialisable dict.
+
+Keys are fixed (see :func:`build_report`); undefined statistics (e.g. of an empty mesh)
+are ``None``, never NaN. Angles in degrees, lengths in metres, areas in m².
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .plane import FREE, OCCUPIED, UNKNOWN
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .pipeline import Analysis
+
+__all__ = ["build_report", "weighted_median"]
+
+
+def _f(x: Any) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _stats(values: NDArray[np.float64], keys: tuple[str, ...] = ("mean", "std", "max", "min")) -> dict[str, float | None]:
+    if len(values) == 0:
+        return {k: None for k in keys}
+    fn = {"mean": np.mean, "std": np.std, "max": np.max, "min": np.min}
+    return {k: _f(fn[k](values)) for k in keys}
+
+
+def weighted_median(values: NDArray[np.float64], weights: NDArray[np.float64]) -> float:
+    """The weighted median (the value below which half the total weight lies).
+
+    >>> weighted_median(np.array([0.0, 10.0, 20.0]), np.array([1.0, 1.0, 5.0]))
+    20.0
+    """
+    if len(values) == 0:
+        return float("nan")
+    order = np.argsort(values)
+    cum = np.cumsum(weights[order])
+    return float(values[order][np.searchsorted(cum, 0.5 * cum[-1])])
+
+
+def build_report(a: "Analysis") -> dict[str, Any]:
+    """The report of one analysis (keys exactly as the core issue and the wire format fix them)."""
+    n_in = int(a.counts["in_range"])
+    area = a.face_area_m2
+    total_area = float(area.sum())
+    slope = a.face_slope_deg
+    if total_area > 0:
+        frac = {"lt10": _f(area[slope < 10].sum() / total_area),
+                "10to30": _f(area[(slope >= 10) & (slope <= 30)].sum() / total_area),
+                "gt30": _f(area[slope > 30].sum() / total_area)}
+        deg = {"mean": _f(np.average(slope, weights=area)), "median": _f(weighted_median(slope, area)),
+               "max": _f(slope.max())}
+    else:
+        frac = {"lt10": None, "10to30": None, "gt30": None}
+        deg = {"mean": None, "median": None, "max": None}
+    plane = a.plane
+    state = plane.state
+    modes = []
+    for m in a.modes:
+        best = m.best
+        modes.append({
+            "name": m.name, "feasible": m.feasible,
+            "ellipse": best.to_dict() if best else None,
+            "score": {"S": best.S, "F": best.F, "A": best.A, "G": best.G} if best else None,
+            "candidates": len(m.candidates),
+        })
+    return {
+        "points": {
+            "raw": int(a.counts["raw"]), "finite": int(a.counts["finite"]), "in_range": n_in,
+            "filtered": int(len(a.cloud_world)),
+            "removed_fraction": _f(1.0 - len(a.cloud_world) / n_in) if n_in else None,
+            "voxel_distance": _stats(a.voxel.distance, ("mean", "min", "max")),
+        },
+        "mesh": {"faces": a.mesh.n_faces, "area_m2": total_area,
+                 "triangle_area": _stats(area, ("min", "max", "mean", "std"))},
+        "centroid_mesh": {"faces": a.centroid_mesh.n_faces},
+        "slope": {"area_fraction": frac, "deg": deg},
+        "roughness": _stats(a.face_roughness),
+        "roughness_paper": _stats(a.face_roughness_paper),
+        "virtual_plane": {
+            "y_min": plane.y_min, "y_max": plane.y_max, "z_min": plane.z_min, "z_max": plane.z_max,
+            "cell": plane.cell, "rows": plane.rows, "cols": plane.cols,
+            "occupied_cells": int((state == OCCUPIED).sum()), "empty_cells": int((state != OCCUPIED).sum()),
+            "free_cells": int((state == FREE).sum()), "unknown_cells": int((state == UNKNOWN).sum()),
+            "points": int(len(plane.projected)),
+        },
+        "modes": modes,
+        "recommended_mode": a.recommended_mode,
+        "timings_ms": {k: round(v, 3) for k, v in a.timings_ms.items()},
+    }

@@ -1,0 +1,59 @@
+"""Slopeness (SPEC §3, Eq. 6): noise-robust face normals and the angle to world z.
+
+``α_s = arccos(n · z)`` in degrees, 0..180, with ``n`` oriented towards the sensor:
+below 90° a surface that can support the robot, near 90° a wall, above 90° an overhang
+seen from below. Sensor noise tilts small faces at random and an angle cannot be
+negative, so raw face slopes of a level floor read several degrees; the slope of a face
+therefore uses the **area-weighted mean normal of the faces whose centroids lie within
+``normal_radius``** of its centroid (SPEC §3 decision; ``normal_radius = 0`` gives the
+paper's raw face normal). Normals are averaged as vectors, then the angle is taken.
+
+>>> n = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+>>> slope_deg(n)
+array([  0.,  90., 180.])
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+__all__ = ["smooth_normals", "slope_deg"]
+
+
+def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64], areas: NDArray[np.float64],
+                   radius: float) -> NDArray[np.float64]:
+    """Unit area-weighted mean of the normals of the faces within ``radius`` [m] of each face's centroid.
+
+    Parameters
+    ----------
+    centroids : (F, 3) ndarray
+        Face centroids [m].
+    normals : (F, 3) ndarray
+        Unit face normals (all oriented the same way, e.g. towards the sensor).
+    areas : (F,) ndarray
+        Face areas [m^2], the weights.
+    radius : float
+        Neighbourhood radius [m]; 0 returns ``normals`` unchanged.
+    """
+    if radius <= 0 or len(centroids) == 0:
+        return np.array(normals, dtype=np.float64, copy=True)
+    weighted = normals * areas[:, None]
+    tree = cKDTree(centroids)
+    pairs = tree.query_pairs(radius, output_type="ndarray")
+    acc = weighted.copy()
+    if len(pairs):
+        i, j = pairs[:, 0], pairs[:, 1]
+        for axis in range(3):
+            acc[:, axis] += np.bincount(i, weights=weighted[j, axis], minlength=len(acc))
+            acc[:, axis] += np.bincount(j, weights=weighted[i, axis], minlength=len(acc))
+    norm = np.linalg.norm(acc, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.where(norm[:, None] > 0, acc / norm[:, None], normals)
+    return out
+
+
+def slope_deg(normals: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Angle between unit normals and world +z [deg], 0..180 (Eq. 6)."""
+    return np.degrees(np.arccos(np.clip(normals[:, 2], -1.0, 1.0)))

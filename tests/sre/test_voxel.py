@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+
+from sre.errors import EmptyCloudError, InvalidInputError
+from sre.voxel import range_mask, voxel_filter
+
+
+def test_round_mode_gives_lattice_points_and_dedupes():
+    v = 0.02
+    pts = np.array([[0.011, 0.0, 0.0], [0.029, 0.001, 0.0], [0.1, 0.1, 0.1]])
+    r = voxel_filter(pts, v, "round")
+    np.testing.assert_allclose(r.points, [[0.02, 0.0, 0.0], [0.1, 0.1, 0.1]], atol=1e-12)
+    np.testing.assert_array_equal(r.counts, [2, 1])
+    np.testing.assert_array_equal(r.voxel_of_point, [0, 0, 1])
+
+
+def test_centroid_mode_is_the_mean_of_each_voxel():
+    pts = np.array([[0.011, 0.0, 0.0], [0.029, 0.004, 0.0], [0.5, 0.5, 0.5]])
+    r = voxel_filter(pts, 0.02, "centroid")
+    np.testing.assert_allclose(r.points[0], [0.02, 0.002, 0.0])
+    np.testing.assert_allclose(r.distance[:2], np.linalg.norm(pts[:2] - r.points[0], axis=1))
+
+
+@pytest.mark.parametrize("v", [0.02, 0.05])
+def test_uniform_points_round_distance_statistics(v):
+    # SPEC §1: for uniform points, the mean distance to the lattice point is about 0.48 v, max <= 0.87 v.
+    rng = np.random.default_rng(1234)
+    pts = rng.uniform(-1, 1, size=(200_000, 3))
+    r = voxel_filter(pts, v, "round")
+    assert r.distance.mean() == pytest.approx(0.4803 * v, rel=0.01)
+    assert r.distance.max() <= np.sqrt(3) / 2 * v + 1e-12
+    assert r.distance.min() >= 0
+    # Lattice: every representative is a multiple of v.
+    np.testing.assert_allclose(r.points / v, np.round(r.points / v), atol=1e-9)
+    assert len(np.unique(np.round(r.points / v).astype(int), axis=0)) == len(r.points)
+
+
+def test_range_mask_counts_nonfinite_and_out_of_range():
+    pts = np.array([[1.0, 0, 0], [np.nan, 0, 0], [0.01, 0, 0], [200.0, 0, 0], [np.inf, 1, 1]])
+    finite, kept = range_mask(pts, 0.1, 100.0)
+    np.testing.assert_array_equal(finite, [True, False, True, True, False])
+    np.testing.assert_array_equal(kept, [True, False, False, False, False])
+
+
+def test_errors():
+    with pytest.raises(InvalidInputError, match=r"shape \(N, 3\)"):
+        voxel_filter(np.zeros((5, 2)), 0.1)
+    with pytest.raises(InvalidInputError, match="voxel_size"):
+        voxel_filter(np.zeros((5, 3)), 0.0)
+    with pytest.raises(EmptyCloudError):
+        voxel_filter(np.zeros((0, 3)), 0.1)
+    with pytest.raises(InvalidInputError, match="mode"):
+        voxel_filter(np.zeros((5, 3)), 0.1, "median")
