@@ -120,7 +120,8 @@ def pose_to_matrix(pose: Any, field: str = "pose") -> NDArray[np.float64]:
 def transform_points(T: NDArray[np.float64], points: ArrayLike) -> NDArray[np.float64]:
     """Apply a 4 x 4 transform to (N, 3) points."""
     p = np.asarray(points, dtype=np.float64)
-    return p @ T[:3, :3].T + T[:3, 3]
+    # einsum, not `@`: a BLAS call here competes with open3d's thread pool (measured up to 15x slower).
+    return np.einsum("ij,nj->ni", T[:3, :3], p) + T[:3, 3]
 
 
 def yaw_of(T: NDArray[np.float64]) -> float:

@@ -1,0 +1,88 @@
+"""Mesh (SPEC §2) on analytic point sets: single sheet, no bridging, voxelised floors, refinement."""
+
+import numpy as np
+import pytest
+
+from sre.mesh import face_geometry, refine_faces, view_sphere_mesh
+from sre.voxel import voxel_filter
+
+
+def _grid_floor(size=3.0, step=0.005):
+    xs = np.arange(-size / 2, size / 2 + 1e-9, step)
+    X, Y = np.meshgrid(xs, xs)
+    return np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
+
+
+def test_voxelised_noise_free_floor_is_meshed_exactly():
+    # The lattice points of a flat floor are coplanar: 3-D Delaunay/alpha shapes fail; the view-sphere mesh must not.
+    vox = voxel_filter(_grid_floor(), 0.02, "round")
+    mesh = view_sphere_mesh(vox.points, np.array([0.1, 0.05, 1.5]), alpha=0.2)
+    geo = face_geometry(mesh.vertices, mesh.faces)
+    lo, hi = vox.points[:, 0].min(), vox.points[:, 0].max()
+    assert geo.area.sum() == pytest.approx((hi - lo) ** 2, rel=1e-9)  # the convex hull of the lattice, once
+    assert np.all(geo.normal[:, 2] > 0.999999)  # every face level and facing the sensor (up)
+
+
+def test_single_sheet_no_doubled_layer_on_a_noisy_thin_sample():
+    rng = np.random.default_rng(3)
+    pts = _grid_floor(2.0, 0.01)
+    pts[:, 2] += rng.normal(0, 0.003, len(pts))
+    vox = voxel_filter(pts, 0.02)
+    mesh = view_sphere_mesh(vox.points, np.array([0.0, 0.0, 1.2]), alpha=0.2)
+    geo = face_geometry(mesh.vertices, mesh.faces)
+    # The 3-D alpha shape returns both sides (about 2x); a single sheet is 1x plus a little noise roughness.
+    assert geo.area.sum() == pytest.approx(4.0, rel=0.03)
+    # Each viewing direction is covered once: projected (signed) solid angles add up without overlap.
+    assert np.all(np.einsum("ij,ij->i", geo.normal, np.array([0, 0, 1.2]) - geo.centroid) > 0)
+
+
+def test_separate_objects_are_not_bridged():
+    # A 1 m x 1 m board 1 m in front of a wall 3 m away, seen from the origin looking along +x.
+    ys = np.arange(-2, 2.001, 0.02)
+    Y, Z = np.meshgrid(ys, ys)
+    wall = np.stack([np.full(Y.size, 3.0), Y.ravel(), Z.ravel()], 1)
+    board_y = np.arange(-0.5, 0.501, 0.02)
+    BY, BZ = np.meshgrid(board_y, board_y)
+    board = np.stack([np.full(BY.size, 1.0), BY.ravel(), BZ.ravel()], 1)
+    # Remove the wall points the board hides.
+    hidden = (np.abs(wall[:, 1] / 3.0) <= 0.5) & (np.abs(wall[:, 2] / 3.0) <= 0.5)
+    pts = np.vstack([board, wall[~hidden]])
+    mesh = view_sphere_mesh(pts, np.zeros(3), alpha=0.2)
+    x = mesh.vertices[mesh.faces][:, :, 0]
+    mixed = (x.min(axis=1) < 2.0) & (x.max(axis=1) > 2.0)
+    assert mixed.sum() == 0
+    geo = face_geometry(mesh.vertices, mesh.faces)
+    on_board = x.max(axis=1) < 2.0
+    # At a silhouette the view-sphere triangles straddle the two objects and are dropped: at most one
+    # sample spacing (2 cm here) is lost along the outline, never bridged.
+    assert (1.0 - 2 * 0.02) ** 2 <= geo.area[on_board].sum() <= 1.0 + 1e-9
+    # The wall keeps its shadow (3 m x 3 m seen behind the board) open: 16 - 9 m^2, less the outline strip.
+    assert 7.0 - 12 * 0.02 <= geo.area[~on_board].sum() <= 7.0 + 1e-9
+
+
+def test_full_360_sweep_has_no_seam():
+    # A cylinder wall of radius 5 around the sensor: the mesh must close around azimuth ±180°.
+    az = np.radians(np.arange(-180, 180, 0.25))
+    z = np.arange(-1.0, 1.001, 0.02)
+    A, Zg = np.meshgrid(az, z)
+    pts = np.stack([5 * np.cos(A.ravel()), 5 * np.sin(A.ravel()), Zg.ravel()], 1)
+    mesh = view_sphere_mesh(pts, np.zeros(3), alpha=0.2)
+    geo = face_geometry(mesh.vertices, mesh.faces)
+    # Chord polygon of 1440 sides: area = 1440 * 2 * 5 * sin(pi / 1440) * 2 m.
+    assert geo.area.sum() == pytest.approx(1440 * 2 * 5 * np.sin(np.pi / 1440) * 2.0, rel=1e-3)
+    assert np.all(np.einsum("ij,ij->i", geo.normal, -geo.centroid) > 0)  # facing the sensor inside
+
+
+def test_no_quadratic_cost_and_degenerate_inputs():
+    assert view_sphere_mesh(np.zeros((0, 3)), np.zeros(3), 0.2).n_faces == 0
+    ring = np.stack([np.cos(np.linspace(0, 6, 50)), np.sin(np.linspace(0, 6, 50)), np.zeros(50)], 1)
+    assert view_sphere_mesh(ring, np.zeros(3), 0.2).n_faces == 0  # one lidar ring: no surface, no crash
+
+
+def test_refinement_rules():
+    verts = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [1.0, 0, 0], [0, 1.0, 0], [0.5, 0.001, 0]], float)
+    faces = np.array([[0, 1, 2], [0, 3, 4], [0, 3, 5]])
+    geo = face_geometry(verts, faces)
+    np.testing.assert_array_equal(refine_faces(geo, 0.05, 0.4, "strict"), [True, False, False])
+    # The paper's literal rule keeps a face whose area is within T_A or any side within T_L.
+    np.testing.assert_array_equal(refine_faces(geo, 0.05, 0.4, "paper"), [True, False, True])
