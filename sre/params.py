@@ -38,6 +38,9 @@ class Params:
         "centroid", "", "§1", "'centroid': mean of a voxel's points; 'round': the paper's lattice point.")
     # §2: mesh and face refinement
     alpha: float = _p(0.2, "m", "§2", "Largest circumradius of a kept triangle (the α of the α-complex).")
+    max_incidence_deg: float = _p(
+        85.0, "deg", "§2", "Drop faces seen more obliquely than this (angle between normal and line of sight): "
+        "depth-discontinuity 'veils' between objects; 90 keeps all.")
     max_face_area: float = _p(0.05, "m^2", "§2", "Face refinement threshold T_A (Eq. 4).")
     max_face_edge: float | None = _p(None, "m", "§2", "Face refinement threshold T_L (Eq. 5); None = 2·alpha.")
     refine_rule: Literal["strict", "paper"] = _p(
@@ -55,7 +58,7 @@ class Params:
     head_tilt_range_deg: float = _p(63.5, "deg", "§5", "Head tilt range R_head in Eq. 8.")
     # §6: virtual plane cells
     plane_cell: float = _p(0.1, "m", "§6", "Cell size G of the virtual plane.")
-    visibility_cone_deg: float = _p(2.0, "deg", "§6", "Full apex angle of the line-of-sight cone for unknown cells.")
+    visibility_cone_deg: float = _p(2.0, "deg", "§6", "Half-angle of the line-of-sight cone for unknown cells.")
     visibility_tolerance: float = _p(0.1, "m", "§6", "A return blocks a cell if nearer than the cell by more than this.")
     unknown_policy: Literal["block", "ignore"] = _p(
         "block", "", "§6-7", "'block': an ellipse may not cover unknown cells; 'ignore': the paper's behaviour.")
@@ -87,6 +90,9 @@ class Params:
             raise InvalidParameterError(f"`r_min` ({self.r_min}) must be < `r_max` ({self.r_max})", field="r_min")
         if self.fov_deg + self.head_tilt_range_deg >= 180.0 and self.h_box is None:
             raise InvalidParameterError("`fov_deg` + `head_tilt_range_deg` must be < 180 for Eq. 8", field="fov_deg")
+        if not (isinstance(self.max_incidence_deg, (int, float)) and 0 < self.max_incidence_deg <= 90):
+            raise InvalidParameterError(f"`max_incidence_deg` must be in (0, 90], got {self.max_incidence_deg!r}",
+                                        field="max_incidence_deg")
         choices = {"voxel_mode": ("centroid", "round"), "refine_rule": ("strict", "paper"),
                    "unknown_policy": ("block", "ignore")}
         for name, allowed in choices.items():

@@ -96,6 +96,21 @@ def _as_points(points: ArrayLike) -> NDArray[np.float64]:
     return np.ascontiguousarray(arr[:, :3], dtype=np.float64)
 
 
+def _field_of_view(sensor_fov: Any) -> FieldOfView | None:
+    if sensor_fov is None or isinstance(sensor_fov, FieldOfView):
+        return sensor_fov
+    if isinstance(sensor_fov, Mapping):
+        return FieldOfView.from_mapping(sensor_fov)
+    try:
+        d = np.asarray(sensor_fov, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError("`sensor_fov` must be a mapping or (R, 3) ray directions", field="sensor_fov") from exc
+    if d.ndim != 2 or d.shape[1] != 3 or len(d) == 0 or not np.isfinite(d).all():
+        raise InvalidInputError(f"`sensor_fov` directions must be a finite (R, 3) array, got {d.shape}",
+                                field="sensor_fov")
+    return FieldOfView.from_directions(d)
+
+
 class _Clock:
     def __init__(self) -> None:
         self.ms: dict[str, float] = {}
@@ -133,9 +148,10 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     grid : mapping or bool, optional
         Layer grid ``{"size": [x, y], "resolution": r, "yaw_bins": n}`` (:class:`sre.layers.GridSpec`);
         None = the defaults, False = no layers.
-    sensor_fov : mapping, optional
-        The sensor's field of view ``{"elevation_deg": (lo, hi), "azimuth_deg": (lo, hi)}`` in
-        the sensor frame; default: estimated from the returns (SPEC §6).
+    sensor_fov : mapping or (R, 3) array_like, optional
+        The field of view the sensor scanned, in the sensor frame: its ray directions (every
+        ray, hit or not; e.g. ``scenes.SpinningLidar().directions()``), or ``{"elevation_deg":
+        (lo, hi), "azimuth_deg": (lo, hi)}`` [deg]; default: estimated from the returns (SPEC §6).
 
     Returns
     -------
@@ -158,7 +174,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         T_bs = pose_to_matrix(sensor_to_base, "sensor_to_base")
         T_ws = T_wb @ T_bs
         T_wh = heading_frame(T_wb, direction)
-        fov_given = FieldOfView.from_mapping(sensor_fov) if sensor_fov is not None else None
+        fov_given = _field_of_view(sensor_fov)
         finite, kept = range_mask(pts, p.r_min, p.r_max)
         counts = {"raw": int(len(pts)), "finite": int(finite.sum()), "in_range": int(kept.sum())}
         if counts["in_range"] == 0:
@@ -170,7 +186,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     with clock.stage("voxel"):
         vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode)
     with clock.stage("mesh"):
-        raw_mesh = view_sphere_mesh(vox.points, origin, p.alpha)
+        raw_mesh = view_sphere_mesh(vox.points, origin, p.alpha, p.max_incidence_deg)
         geo = face_geometry(raw_mesh.vertices, raw_mesh.faces)
         keep = refine_faces(geo, p.max_face_area, p.face_edge_limit, p.refine_rule)
         mesh = Mesh(vertices=raw_mesh.vertices, faces=raw_mesh.faces[keep])
@@ -179,18 +195,14 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         normal = smooth_normals(centroid, normal_raw, area, p.normal_radius)
         slope = slope_deg(normal)
     with clock.stage("roughness"):
-        c_raw = view_sphere_mesh(centroid, origin, p.centroid_alpha_m)
+        c_raw = view_sphere_mesh(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg)
         c_geo = face_geometry(c_raw.vertices, c_raw.faces)
         c_keep = refine_faces(c_geo, p.max_face_area, 2.0 * p.centroid_alpha_m if p.max_face_edge is None
                               else p.max_face_edge, p.refine_rule)
         c_mesh = Mesh(vertices=centroid, faces=c_raw.faces[c_keep])
         rough, rough_paper = face_roughness(normal, c_mesh.faces)
     with clock.stage("plane"):
-        if fov_given is not None:
-            fov = fov_given
-        else:
-            d = pts_s / np.linalg.norm(pts_s, axis=1, keepdims=True)
-            fov = FieldOfView.from_returns(d, T_ws[:3, :3].T @ np.array([0.0, 0.0, 1.0]))
+        fov = fov_given if fov_given is not None else FieldOfView.from_returns(pts_s)
         plane = virtual_plane(vox.points, T_wh, T_ws, p, fov)
     with clock.stage("ellipse"):
         modes = place_modes(plane, rob, p)

@@ -17,11 +17,15 @@ seen) rather than **free** when (SPEC §6 decision):
   scanned (above the top ring, beyond the camera frame). Inside the scanned field of view
   a direction without returns is free space (drivers drop no-return beams).
 
-The field of view is the sensor model's when given (``{"elevation_deg": (lo, hi),
-"azimuth_deg": (lo, hi)}`` in the sensor frame), else the angular span of the scan's own
-returns: a spinning sensor (returns all around the sensor's z axis) is bounded in
-elevation only; any other sensor by the azimuth/elevation span of its returns around
-their mean direction (with "up" as near world z as possible).
+The field of view is the sensor model's when given (its ray directions, or
+``{"elevation_deg": (lo, hi), "azimuth_deg": (lo, hi)}``, in the sensor frame), else
+the angular span of the scan's own returns, per 1° of azimuth (see :class:`FieldOfView`).
+
+Columns are laid out so that the robot's own line (y = 0 in H, where Eq. 15's search
+starts) is a cell centre: the plane's width is rounded up to an odd number of cells,
+``y_min = -(k + 1/2)·G`` (SPEC §6's cell formula then holds with that ``y_min``). Without
+it, the default 3.57 m plane has no cell on the robot's line and a door's placements sit
+off-centre by half a cell.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from .errors import InvalidParameterError
@@ -41,64 +45,85 @@ from .transform import transform_points
 __all__ = ["VirtualPlane", "FieldOfView", "virtual_plane", "FREE", "OCCUPIED", "UNKNOWN"]
 
 FREE, OCCUPIED, UNKNOWN = 0, 1, 2
-_FOV_MARGIN_DEG = 0.5
-_SPINNING_BINS = 72          # 5° azimuth bins; a spinning sensor fills at least 68 of them
-_SPINNING_MIN_FILLED = 68
+_FOV_BIN_DEG = 1.0      # angular resolution of the field-of-view mask
+_FOV_DILATE_BINS = 1    # closes the gaps between lidar rings (1.33°) and camera pixels
 
 
 @dataclass(frozen=True, slots=True)
 class FieldOfView:
-    """Angular limits [deg] in a frame given by ``rotation`` (maps sensor-frame vectors into it)."""
+    """The directions a sensor scanned: a mask over azimuth x elevation bins of 1° in the sensor frame.
 
-    rotation: NDArray[np.float64]           # (3, 3)
-    azimuth_deg: tuple[float, float] | None  # None: all around
-    elevation_deg: tuple[float, float]
+    Azimuth ``atan2(y, x)`` in [-180, 180), elevation ``atan2(z, hypot(x, y))`` in [-90, 90].
+    Built from the sensor model (its ray directions, or angular ranges), or estimated from
+    the returns: then each azimuth column is filled between its lowest and highest return,
+    so a spinning sensor's band and a tilting head's sweep are both followed.
+    """
+
+    mask: NDArray[np.bool_]  # (360, 180): [azimuth bin, elevation bin]
 
     def contains(self, directions_sensor: NDArray[np.float64]) -> NDArray[np.bool_]:
         """Which (N, 3) sensor-frame directions lie inside the field of view."""
-        d = directions_sensor @ self.rotation.T
-        az, el = _az_el(d)
-        inside = (el >= self.elevation_deg[0] - _FOV_MARGIN_DEG) & (el <= self.elevation_deg[1] + _FOV_MARGIN_DEG)
-        if self.azimuth_deg is not None:
-            inside &= (az >= self.azimuth_deg[0] - _FOV_MARGIN_DEG) & (az <= self.azimuth_deg[1] + _FOV_MARGIN_DEG)
-        return inside
+        ia, ie = _bins(directions_sensor)
+        return self.mask[ia, ie]
+
+    @classmethod
+    def from_directions(cls, directions_sensor: ArrayLike) -> "FieldOfView":
+        """From the (R, 3) ray directions of the sensor model (every ray, hit or not)."""
+        d = np.asarray(directions_sensor, dtype=np.float64).reshape(-1, 3)
+        mask = np.zeros((360, 180), dtype=bool)
+        ia, ie = _bins(d)
+        mask[ia, ie] = True
+        return cls(mask=_dilate(mask))
 
     @classmethod
     def from_mapping(cls, fov: Mapping[str, Any]) -> "FieldOfView":
+        """From ``{"elevation_deg": (lo, hi), "azimuth_deg": (lo, hi)}`` (azimuth optional: all around)."""
         try:
-            el = tuple(float(v) for v in fov["elevation_deg"])
+            el = [float(v) for v in fov["elevation_deg"]]
             az = fov.get("azimuth_deg")
-            az = None if az is None else tuple(float(v) for v in az)
+            az = [-180.0, 180.0] if az is None else [float(v) for v in az]
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidParameterError("`sensor_fov` needs `elevation_deg` (lo, hi) and optionally `azimuth_deg`",
                                         field="sensor_fov") from exc
-        if az is not None and az[1] - az[0] >= 359.0:
-            az = None
-        return cls(rotation=np.eye(3), azimuth_deg=az, elevation_deg=el)  # type: ignore[arg-type]
+        if len(el) != 2 or len(az) != 2 or not (el[0] <= el[1] and az[0] <= az[1]) \
+                or not all(math.isfinite(v) for v in el + az):
+            raise InvalidParameterError("`sensor_fov` ranges must be finite (lo, hi) pairs [deg]", field="sensor_fov")
+        ac = np.arange(360) - 180.0 + 0.5
+        ec = np.arange(180) - 90.0 + 0.5
+        in_az = (ac >= az[0] - 0.5) & (ac <= az[1] + 0.5) if az[1] - az[0] < 359.0 else np.ones(360, bool)
+        in_el = (ec >= el[0] - 0.5) & (ec <= el[1] + 0.5)
+        return cls(mask=in_az[:, None] & in_el[None, :])
 
     @classmethod
-    def from_returns(cls, directions_sensor: NDArray[np.float64], up_sensor: NDArray[np.float64]) -> "FieldOfView":
+    def from_returns(cls, directions_sensor: NDArray[np.float64]) -> "FieldOfView":
         """Estimate from the (N, 3) directions of the returns in the sensor frame."""
-        az, el = _az_el(directions_sensor)
-        filled = np.unique(np.floor((az + 180.0) / (360.0 / _SPINNING_BINS)).astype(int)).size
-        if filled >= _SPINNING_MIN_FILLED:
-            return cls(rotation=np.eye(3), azimuth_deg=None, elevation_deg=(float(el.min()), float(el.max())))
-        x = directions_sensor.mean(axis=0)
-        x /= max(np.linalg.norm(x), 1e-12)
-        z = up_sensor - np.dot(up_sensor, x) * x
-        if np.linalg.norm(z) < 1e-6:  # looking straight up or down: any perpendicular will do
-            z = np.cross(x, [1.0, 0.0, 0.0] if abs(x[0]) < 0.9 else [0.0, 1.0, 0.0])
-        z /= np.linalg.norm(z)
-        rot = np.stack([x, np.cross(z, x), z])
-        az, el = _az_el(directions_sensor @ rot.T)
-        return cls(rotation=rot, azimuth_deg=(float(az.min()), float(az.max())),
-                   elevation_deg=(float(el.min()), float(el.max())))
+        ia, ie = _bins(directions_sensor)
+        lo = np.full(360, 180, dtype=np.int64)
+        hi = np.full(360, -1, dtype=np.int64)
+        np.minimum.at(lo, ia, ie)
+        np.maximum.at(hi, ia, ie)
+        e = np.arange(180)
+        mask = (e[None, :] >= lo[:, None]) & (e[None, :] <= hi[:, None])
+        return cls(mask=_dilate(mask))
 
 
-def _az_el(d: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _bins(d: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     az = np.degrees(np.arctan2(d[:, 1], d[:, 0]))
     el = np.degrees(np.arctan2(d[:, 2], np.hypot(d[:, 0], d[:, 1])))
-    return az, el
+    ia = np.floor((az + 180.0) / _FOV_BIN_DEG).astype(np.intp) % 360
+    ie = np.clip(np.floor((el + 90.0) / _FOV_BIN_DEG).astype(np.intp), 0, 179)
+    return ia, ie
+
+
+def _dilate(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    out = mask.copy()
+    for k in range(1, _FOV_DILATE_BINS + 1):
+        out |= np.roll(mask, k, axis=0) | np.roll(mask, -k, axis=0)
+    grown = out.copy()
+    for k in range(1, _FOV_DILATE_BINS + 1):
+        grown[:, k:] |= out[:, :-k]
+        grown[:, :-k] |= out[:, k:]
+    return grown
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,12 +181,13 @@ def virtual_plane(cloud_world: NDArray[np.float64], T_world_heading: NDArray[np.
     sensor_h = transform_points(T_hw, T_world_sensor[:3, 3][None])[0]
     h, w, g = params.h_box_m, params.w_box_m, params.plane_cell
     x0, x1 = params.d_box, params.d_box + params.l_box
-    y_min, y_max = -w / 2.0, w / 2.0
+    half_cols = max(0, math.ceil(round(w / (2.0 * g) - 0.5, 9)))
+    y_min, y_max = -(half_cols + 0.5) * g, (half_cols + 0.5) * g
     z_min, z_max = sensor_h[2] - h / 2.0, sensor_h[2] + h / 2.0
     inside = ((p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y_min) & (p[:, 1] <= y_max)
               & (p[:, 2] >= z_min) & (p[:, 2] <= z_max))
     proj = p[inside][:, 1:3].copy()
-    rows, cols = max(1, math.ceil(round(h / g, 9))), max(1, math.ceil(round(w / g, 9)))
+    rows, cols = max(1, math.ceil(round(h / g, 9))), 2 * half_cols + 1
     state = np.zeros((rows, cols), dtype=np.uint8)
     if len(proj):
         m = np.clip(((proj[:, 1] - z_min) / g).astype(np.int64), 0, rows - 1)
