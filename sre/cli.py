@@ -229,7 +229,7 @@ layers (faster; no layer PNGs).
 Output: a readable summary like the paper's Sections 4.2-4.9 and Table 1; with --json only
 the report as JSON on stdout (keys documented in sre.report). --out DIR writes
 slope.png, roughness.png, virtual_plane.png, report.json and, when layers are computed
-and planner_adapters.render is installed, layer_<name>.png.
+layer_<name>.png.
 
 Exit status: 0 ok; 1 an output file could not be written; 2 bad arguments, unreadable
 file or invalid input."""
@@ -493,7 +493,7 @@ def _cmd_demo(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
     sensor = _demo_sensor(args.fast)
     scan = scene.scan(sensor, seed=args.seed, with_seen_area=False)
     analysis = _run_analysis(scan.points, args, pose=scan.base_pose, sensor_to_base=scan.sensor_to_base,
-                             sensor_fov=scan.fov)
+                             sensor_fov=scan.sensor.directions())
     truth = scene.truth
     header = [f"SRE demo: scene 'mixed' (seed {args.seed}), {len(scan.points):,d} lidar returns"
               f"{' (fast: front half, 0.8° azimuth step)' if args.fast else ''}",

@@ -13,9 +13,8 @@ file                    content
                         every candidate ellipse (thin dashed) and the chosen one (thick
                         green), as in Fig. 13a
 ``report.json``         :attr:`Analysis.report <sre.pipeline.Analysis>` (see :mod:`sre.report`)
-``layer_<name>.png``    each gridded layer, ``/`` in the name replaced by ``_``; only
-                        when the analysis has layers and ``planner_adapters.render``
-                        is importable
+``layer_<name>.png``    each gridded layer, ``/`` in the name replaced by ``_``, drawn by
+                        :mod:`sre.layer_figures` (also ``planner_adapters.render``)
 ======================  ==============================================================
 
 Matplotlib is imported only when a figure is drawn (``import sre`` stays light), and
@@ -34,8 +33,6 @@ import json
 import logging
 import math
 import os
-from importlib import import_module
-from importlib.util import find_spec
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
@@ -359,13 +356,6 @@ def write_report_json(path: str | os.PathLike, analysis: "Analysis") -> Path:
     return out
 
 
-def _layer_renderer() -> Any:
-    """``planner_adapters.render.render_layer_png``, or None when that module is not installed."""
-    if find_spec("planner_adapters") is None or find_spec("planner_adapters.render") is None:
-        return None
-    return getattr(import_module("planner_adapters.render"), "render_layer_png", None)
-
-
 def _layer_file_name(name: str) -> str:
     safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
     return f"layer_{safe}.png"
@@ -375,8 +365,7 @@ def write_figures(out_dir: str | os.PathLike, analysis: "Analysis", *, layers: b
     """Write every figure of an analysis, and its report, into `out_dir` (created if needed).
 
     Files: ``slope.png``, ``roughness.png``, ``virtual_plane.png``, ``report.json``, then
-    ``layer_<name>.png`` per layer when `layers` is true, the analysis has layers and
-    ``planner_adapters.render.render_layer_png`` is importable (see the module docstring).
+    ``layer_<name>.png`` per layer when `layers` is true and the analysis has layers.
 
     Returns
     -------
@@ -414,18 +403,16 @@ def write_figures(out_dir: str | os.PathLike, analysis: "Analysis", *, layers: b
 
 
 def write_layer_figures(out_dir: str | os.PathLike, analysis: "Analysis") -> list[Path]:
-    """Write ``layer_<name>.png`` for every layer of `analysis` with ``planner_adapters.render``.
+    """Write ``layer_<name>.png`` for every layer of `analysis` (:func:`sre.layer_figures.render_layer_png`).
 
-    Nothing is written (and an empty list returned) when the analysis has no layers or
-    that module is not installed. ``/`` in a layer name becomes ``_`` in the file name
+    Nothing is written (and an empty list returned) when the analysis has no layers.
+    ``/`` in a layer name becomes ``_`` in the file name
     (``feasible/walk`` -> ``layer_feasible_walk.png``).
     """
     if not analysis.layers:
         return []
-    render = _layer_renderer()
-    if render is None:
-        logger.info("planner_adapters.render is not available: no layer PNGs written")
-        return []
+    from .layer_figures import render_layer_png as render
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []

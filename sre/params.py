@@ -37,7 +37,7 @@ class Params:
     voxel_mode: Literal["centroid", "round"] = _p(
         "centroid", "", "§1", "'centroid': mean of a voxel's points; 'round': the paper's lattice point.")
     # §2: mesh and face refinement
-    alpha: float = _p(0.2, "m", "§2", "Largest circumradius of a kept triangle (the α of the α-complex).")
+    alpha: float = _p(0.2, "m", "§2", "Largest enclosing-ball radius of a kept triangle (the α of the α-complex).")
     max_incidence_deg: float = _p(
         85.0, "deg", "§2", "Drop faces seen more obliquely than this (angle between normal and line of sight): "
         "depth-discontinuity 'veils' between objects; 90 keeps all.")

@@ -279,12 +279,14 @@ def test_layer_figures_use_the_renderer_with_safe_names(monkeypatch, tmp_path):
         calls.append((name, grid, layer.shape))
         Path(path).write_bytes(PNG_SIGNATURE)
 
-    monkeypatch.setattr(figures, "_layer_renderer", lambda: fake_render)
+    from sre import layer_figures
+
+    monkeypatch.setattr(layer_figures, "render_layer_png", fake_render)
     written = figures.write_layer_figures(tmp_path, analysis)
     assert [c[0] for c in calls] == list(analysis.layers)
     assert all(c[1] is analysis.grid for c in calls)
     assert tmp_path / "layer_feasible_walk.png" in written and tmp_path / "layer_cost_crawl.png" in written
-    monkeypatch.setattr(figures, "_layer_renderer", lambda: None)
+    analysis.layers = {}
     assert figures.write_layer_figures(tmp_path / "none", analysis) == []
 
 

@@ -1,0 +1,868 @@
+"""Gridded layers: the SRE indices rasterised for planners (SPEC §8, the paper's §4.10).
+
+One analysed scan becomes a stack of layers over a gravity-aligned, axis-aligned grid
+in the world frame W (the pose's frame; REP-103, z up, metres). Planners read grids,
+not meshes, and this module answers, for every cell, "how high is the ground, how steep
+and rough is it, how much room is above it" and, per locomotion mode and heading,
+"can mode m stand here, facing this way?" and "what does it cost?".
+
+Grid convention (like ``nav_msgs/OccupancyGrid``)
+-------------------------------------------------
+- ``shape = (rows, cols)``; row ``i`` covers y in ``[origin_y + i*r, origin_y + (i+1)*r)``,
+  column ``j`` covers x in ``[origin_x + j*r, origin_x + (j+1)*r)``; arrays are row-major,
+  ``layer[i, j]``. ``origin`` is the outer corner of cell (0, 0) (its min x, min y).
+- The grid is centred on the robot's position snapped to the resolution:
+  ``centre = r * floor(p / r + 1/2)`` and ``origin = centre - (cols, rows) * r / 2``.
+  ``cols = round(size_x / r)``, ``rows = round(size_y / r)``, so the covered size is a
+  whole number of cells.
+- Yaw bin ``k`` of ``n`` is centred on ``yaw_k = 2*pi*k / n`` (counter-clockwise from +x,
+  about +z); bin 0 faces +x and bin ``n/4`` faces +y.
+- Unknown is NaN in float layers, 0 in ``known`` and ``feasible/<m>``, 255 in ``mode``.
+
+Layers (float32 unless noted; units in :data:`LAYER_UNITS`)
+-----------------------------------------------------------
+Every face of the sensed mesh is cut into ``k**2`` equal sub-triangles (``k`` = its longest
+edge / ``sample_spacing``, at least 1) whose centroids, each carrying ``area / k**2`` and
+its face's normal and slope, are binned to cells, so a face larger than a cell reaches
+every cell it spans. Per cell:
+
+- **support samples**: samples of faces with ``face_slope_deg < 90`` (SPEC §3). ``z0`` is the
+  lowest of them. The **support layer** is the support samples with ``z <= z0 + support_band``
+  (``support_band`` defaults to ``sqrt(2) * r``, the height a 45° surface spans across a
+  cell's diagonal): a table top far above the floor in the same cell is not part of it.
+- ``known`` (uint8): 1 where the cell holds at least one support sample.
+- ``elevation``: area-weighted mean z of the support layer [m].
+- ``slope_deg``: angle to +z of the area-weighted mean *normal* of the support layer [deg];
+  ``slope_max_deg``: the largest face slope in it.
+- ``roughness`` / ``roughness_paper``: area-weighted means of the centroid-mesh faces
+  (SPEC §4, sampled the same way) whose samples lie within ``support_band`` of ``z0``.
+  NaN where no such face lies in a known cell (the cell is then infeasible).
+- Content of a cell: every face sample (any slope) and every ``cloud_world`` point. Content
+  whose centroid lies above ``z0 + clearance_gap`` is *overhead*. Content up to it is
+  *terrain* (what a foot meets: the upper side of a curb, the foot of a wall or of a table
+  leg) unless it is the support layer itself: it counts when its top (the highest corner of
+  a face sample, the point itself) lies above ``z0 + support_band``, or when it belongs to a
+  non-support face (slope >= 90°) and rises above ``z0`` at all.
+- ``step``: the largest of (a) the elevation difference to each known 8-neighbour,
+  (b) the *relief* of the support layer, twice the area-weighted standard deviation of its
+  heights about its mean plane (the plane through its mean point, normal to its mean normal;
+  a cell split half and half between two levels reads their full difference, a level or
+  evenly sloped cell about 0 whatever its slope), and (c) the height of the cell's highest
+  terrain above ``z0``, capped at ``clearance_gap`` [m]. (b) and (c) extend the neighbour
+  difference to what lies inside one cell: a step edge, a curb or a thin post would otherwise
+  be missed, or read at the fraction of its height that the cell's mean takes. Sensor noise
+  enters only through (b), as about 2 sigma of the face-centroid heights.
+- ``clearance``: lowest overhead content minus ``elevation`` [m]; +inf where nothing is
+  overhead up to ``elevation + max_clearance``.
+
+How walls make cells infeasible: a wall's samples are content. Its part from ``z0`` up to
+``z0 + clearance_gap`` is terrain and sets ``step`` to about the wall's height up to the
+gap (0.3 m by default, more than any default mode's ``max_step``); its part above is
+overhead and sets ``clearance`` to about the gap (less than any body height). Faces just
+under 90° also count as support and tilt the cell's mean normal. A wall lower than the gap
+is a step of its height, which a mode may cross when it is within its ``max_step``.
+
+Feasibility and cost per mode m
+-------------------------------
+A cell is *admissible* for m when it is known and ``slope_deg <= max_slope_deg``,
+``roughness <= max_roughness``, ``step <= max_step`` and ``clearance >= m.height``
+(the body height). ``feasible/<m>[k, i, j]`` (uint8) is 1 when every cell covered by the
+body's footprint at cell (i, j) facing ``yaw_k`` is admissible; cells outside the grid are
+not. The footprint is the ellipse with the mode's semi-axes ``(a, b)`` (``Mode.semi_axes``,
+grown by ``footprint_inflation``), centred at the cell centre plus the mode's
+``(center_x, center_y)`` offset rotated by ``yaw_k``, and rotated by ``yaw_k``; a cell is
+covered when its centre is inside the ellipse (at least the cell nearest to its centre is
+covered). Feasibility can thus be re-derived from the published layers.
+
+``cost/<m>`` (float32): NaN where unknown; exactly 1.0 (lethal) where the cell is known but
+no yaw bin is feasible; else, from the cell's own values::
+
+    cost = (w_slope * min(slope_deg / max_slope_deg, 1)
+            + w_roughness * min(roughness / max_roughness, 1)
+            + w_step * min(step / max_step, 1)
+            + w_clearance * (1 - clip((clearance - height) / clearance_margin, 0, 1)))
+           / (w_slope + w_roughness + w_step + w_clearance)
+
+(0 when every weight is 0; a NaN term counts as 1), capped just below 1 so that 1.0 means
+lethal and nothing else. ``cost`` is the minimum over modes; ``mode`` (uint8) the index in
+the robot profile of the mode that gives it (the earlier mode on ties), 255 where the cell
+is unknown or lethal for every mode.
+
+Default humanoid (``sre.robot.default_robot``): ``walk`` 0.4 x 0.72 x 1.72 m, max slope
+30°, max roughness 0.2, max step 0.2 m; ``crawl`` 1.2 x 0.8 x 0.6 m, max slope 20°, max
+roughness 0.3, max step 0.15 m; both weigh slope, roughness and step 1.0 and clearance 0.5.
+
+Examples
+--------
+>>> spec = GridSpec.from_mapping({"size": [4, 2], "resolution": 0.5, "yaw_bins": 8})
+>>> spec.shape
+(4, 8)
+>>> g = grid_metadata(spec, (1.2, -0.3))
+>>> g["origin"], g["shape"]
+([-1.0, -1.5], [4, 8])
+>>> world_to_cell(g, [[1.0, -0.3]])
+array([[2, 4]])
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from functools import lru_cache
+from typing import Any, Mapping
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.signal import fftconvolve
+
+from .errors import InvalidInputError, InvalidParameterError
+from .robot import Mode, RobotProfile
+
+__all__ = [
+    "LAYER_NAMES_BASE", "LAYER_UNITS", "GridSpec", "LayerResult", "compute_layers", "grid_metadata",
+    "layer_names", "footprint_kernels", "world_to_cell", "cell_to_world", "yaw_bin_centers",
+    "yaw_to_bin", "UNKNOWN_MODE",
+]
+
+LAYER_NAMES_BASE = ("elevation", "slope_deg", "slope_max_deg", "roughness", "roughness_paper", "step",
+                    "clearance", "known", "cost", "mode")
+"""Layers every result has; per mode ``m`` there are also ``feasible/<m>`` and ``cost/<m>``."""
+
+LAYER_UNITS: dict[str, str] = {
+    "elevation": "m", "slope_deg": "deg", "slope_max_deg": "deg", "roughness": "0..1",
+    "roughness_paper": "0..0.943", "step": "m", "clearance": "m", "known": "0/1", "cost": "0..1 (1 lethal)",
+    "mode": "mode index (255 none)", "feasible": "0/1", "cost/": "0..1 (1 lethal)",
+}
+"""Unit or range of each layer; ``feasible`` and ``cost/`` stand for the per-mode layers."""
+
+UNKNOWN_MODE = 255
+"""Value of the ``mode`` layer where no mode can stand (unknown or lethal for all)."""
+
+SUPPORT_MAX_SLOPE_DEG = 90.0
+"""Faces with a slope below this [deg] can support the robot (SPEC §3)."""
+
+MAX_CELLS = 1_000_000
+"""Largest rows * cols of a grid (e.g. 100 m x 100 m at 0.1 m)."""
+
+MAX_YAW_BINS = 360
+_MAX_SUBDIVISION = 256          # longest face / sample_spacing is capped at this many sub-edges
+_FFT_CHUNK_ELEMENTS = 4_000_000  # yaw bins per FFT batch are limited to bound memory
+_COST_MAX_TRAVERSABLE = float(np.nextafter(np.float32(1.0), np.float32(0.0)))
+
+
+def _grid_field(default: Any, unit: str, doc: str) -> Any:
+    return field(default=default, metadata={"unit": unit, "doc": doc})
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+@dataclass(frozen=True, slots=True)
+class GridSpec:
+    """Geometry and thresholds of the layer grid. Lengths in metres.
+
+    Attributes
+    ----------
+    size_x, size_y : float
+        Side lengths of the grid along world x and y [m]; rounded to whole cells.
+    resolution : float
+        Cell edge r [m/cell], 0.01 .. 10.
+    yaw_bins : int
+        Number n of heading bins over 360° for ``feasible/<m>``, 1 .. 360.
+    max_clearance : float
+        Ceiling height [m]: nothing overhead up to ``elevation + max_clearance`` gives
+        ``clearance = +inf``.
+    clearance_gap : float
+        Height above the cell's lowest support point [m] that separates terrain (counted in
+        ``step``) from overhead content (counted in ``clearance``); must be < max_clearance.
+    support_band : float or None
+        Thickness of the support layer above the lowest support point [m];
+        None = ``sqrt(2) * resolution``.
+    clearance_margin : float
+        Clearance above the body height [m] at which the clearance cost term reaches 0.
+    footprint_inflation : float
+        Added to both semi-axes of every mode's footprint ellipse [m] (a safety margin).
+    sample_spacing : float or None
+        Longest sub-triangle edge when faces are sampled into cells [m],
+        ``resolution / 8 .. resolution``; None = ``resolution`` (a face no longer than a cell is
+        binned by its centroid).
+
+    Examples
+    --------
+    >>> GridSpec().shape, GridSpec().support_band_m
+    ((100, 100), 0.1414...)
+    """
+
+    size_x: float = _grid_field(10.0, "m", "Grid side length along world x.")
+    size_y: float = _grid_field(10.0, "m", "Grid side length along world y.")
+    resolution: float = _grid_field(0.1, "m", "Cell edge length.")
+    yaw_bins: int = _grid_field(16, "", "Heading bins over 360 deg; bin 0 faces +x.")
+    max_clearance: float = _grid_field(3.0, "m", "Ceiling height: clearance is +inf above it.")
+    clearance_gap: float = _grid_field(0.3, "m", "Terrain / overhead split above the lowest support point.")
+    support_band: float | None = _grid_field(None, "m", "Support layer thickness; None = sqrt(2)*resolution.")
+    clearance_margin: float = _grid_field(0.5, "m", "Clearance above body height at which its cost is 0.")
+    footprint_inflation: float = _grid_field(0.0, "m", "Added to the footprint ellipse's semi-axes.")
+    sample_spacing: float | None = _grid_field(None, "m", "Face sampling step; None = resolution.")
+
+    def __post_init__(self) -> None:
+        def bad(name: str, what: str) -> InvalidParameterError:
+            return InvalidParameterError(f"`grid.{name}` must be {what}, got {getattr(self, name)!r}",
+                                         field=f"grid.{name}")
+
+        for name in ("size_x", "size_y", "max_clearance", "clearance_margin"):
+            v = getattr(self, name)
+            if not (_is_number(v) and math.isfinite(v) and v > 0):
+                raise bad(name, "a finite number > 0 [m]")
+        r = self.resolution
+        if not (_is_number(r) and math.isfinite(r) and 0.01 <= r <= 10.0):
+            raise bad("resolution", "a number in [0.01, 10] m")
+        for name in ("clearance_gap", "footprint_inflation"):
+            v = getattr(self, name)
+            if not (_is_number(v) and math.isfinite(v) and v >= 0):
+                raise bad(name, "a finite number >= 0 [m]")
+        if self.clearance_gap >= self.max_clearance:
+            raise bad("clearance_gap", f"< max_clearance ({self.max_clearance} m)")
+        if self.support_band is not None and not (_is_number(self.support_band)
+                                                  and math.isfinite(self.support_band) and self.support_band > 0):
+            raise bad("support_band", "None or a finite number > 0 [m]")
+        s = self.sample_spacing
+        if s is not None and not (_is_number(s) and math.isfinite(s) and r / 8 - 1e-12 <= s <= r + 1e-12):
+            raise bad("sample_spacing", f"None or a number in [resolution/8, resolution] = [{r / 8}, {r}] m")
+        n = self.yaw_bins
+        if not (isinstance(n, (int, np.integer)) and not isinstance(n, (bool, np.bool_)) and 1 <= n <= MAX_YAW_BINS):
+            raise bad("yaw_bins", f"an integer in [1, {MAX_YAW_BINS}]")
+        rows, cols = self.shape
+        if rows * cols > MAX_CELLS:
+            raise InvalidParameterError(
+                f"grid of {rows} x {cols} cells exceeds {MAX_CELLS} cells; use a coarser `resolution` or a "
+                f"smaller `size`", field="grid.size")
+        object.__setattr__(self, "yaw_bins", int(n))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols) = (round(size_y / r), round(size_x / r)), at least 1 each."""
+        return (max(1, int(round(self.size_y / self.resolution))),
+                max(1, int(round(self.size_x / self.resolution))))
+
+    @property
+    def support_band_m(self) -> float:
+        """Support layer thickness [m]: ``support_band`` or sqrt(2) * resolution."""
+        return self.support_band if self.support_band is not None else math.sqrt(2.0) * self.resolution
+
+    @property
+    def sample_spacing_m(self) -> float:
+        """Face sampling step [m]: ``sample_spacing`` or resolution."""
+        return self.sample_spacing if self.sample_spacing is not None else self.resolution
+
+    @classmethod
+    def from_mapping(cls, m: "Mapping[str, Any] | GridSpec | None") -> "GridSpec":
+        """Build from ``{"size": [x, y], "resolution": r, "yaw_bins": n, ...}``.
+
+        ``size`` may also be one number (a square grid) or be given as ``size_x`` / ``size_y``;
+        every other key is a field name. Unknown keys and bad values raise
+        :class:`~sre.errors.InvalidParameterError` with ``field="grid.<key>"``.
+
+        >>> GridSpec.from_mapping({"size": 6, "resolution": 0.2}).shape
+        (30, 30)
+        >>> GridSpec.from_mapping({"cell": 0.2})
+        Traceback (most recent call last):
+        ...
+        sre.errors.InvalidParameterError: unknown grid key(s): cell; known: clearance_gap, ...
+        """
+        if m is None:
+            return cls()
+        if isinstance(m, GridSpec):
+            return m
+        if not isinstance(m, Mapping):
+            raise InvalidParameterError(f"`grid` must be a mapping, got {type(m).__name__}", field="grid")
+        known = {f.name for f in fields(cls)} | {"size"}
+        unknown = sorted(str(k) for k in m if k not in known)
+        if unknown:
+            raise InvalidParameterError(f"unknown grid key(s): {', '.join(unknown)}; known: "
+                                        f"{', '.join(sorted(known))}", field=f"grid.{unknown[0]}")
+        kw = dict(m)
+        if "size" in kw:
+            if "size_x" in kw or "size_y" in kw:
+                raise InvalidParameterError("give either `size` or `size_x`/`size_y`", field="grid.size")
+            size = kw.pop("size")
+            if _is_number(size):
+                sx = sy = size
+            else:
+                try:
+                    sx, sy = size
+                except (TypeError, ValueError) as exc:
+                    raise InvalidParameterError(f"`grid.size` must be [x, y] in metres, got {size!r}",
+                                                field="grid.size") from exc
+            for v in (sx, sy):
+                if not (_is_number(v) and math.isfinite(v) and v > 0):
+                    raise InvalidParameterError(f"`grid.size` must be two finite numbers > 0 [m], got {size!r}",
+                                                field="grid.size")
+            kw["size_x"], kw["size_y"] = float(sx), float(sy)
+        n = kw.get("yaw_bins")
+        if isinstance(n, float) and n.is_integer():
+            kw["yaw_bins"] = int(n)
+        return cls(**kw)
+
+    def to_dict(self) -> dict[str, Any]:
+        """All fields as a plain dict (JSON-serialisable)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class LayerResult:
+    """Grid metadata and layers of one scan.
+
+    Attributes
+    ----------
+    grid : dict
+        ``{"frame": str, "resolution": float [m], "origin": [x, y] [m] (outer corner of cell
+        (0, 0)), "shape": [rows, cols], "yaw_bins": int}``.
+    layers : dict of str to ndarray
+        :data:`LAYER_NAMES_BASE` (each (rows, cols)), then per mode ``feasible/<m>``
+        (yaw_bins, rows, cols) uint8 and ``cost/<m>`` (rows, cols) float32.
+    """
+
+    grid: dict[str, Any]
+    layers: dict[str, NDArray[Any]]
+
+
+# --------------------------------------------------------------------------- grid geometry
+
+def grid_metadata(spec: GridSpec, center_xy: ArrayLike, frame: str = "world") -> dict[str, Any]:
+    """The grid dict for a spec centred on ``center_xy`` (snapped to the resolution).
+
+    Parameters
+    ----------
+    spec : GridSpec
+    center_xy : (2,) array_like of float
+        Robot position (x, y) in ``frame`` [m].
+    frame : str
+        Name of the world frame.
+
+    Returns
+    -------
+    dict
+        ``frame``, ``resolution``, ``origin`` ([x, y] of cell (0, 0)'s outer corner), ``shape``
+        ([rows, cols]) and ``yaw_bins``.
+    """
+    c = np.asarray(center_xy, dtype=np.float64)
+    if c.shape != (2,) or not np.all(np.isfinite(c)):
+        raise InvalidInputError(f"`center_xy` must be 2 finite numbers [m], got {center_xy!r}", field="center_xy")
+    if not isinstance(frame, str) or not frame:
+        raise InvalidInputError(f"`frame` must be a non-empty string, got {frame!r}", field="frame")
+    r = spec.resolution
+    rows, cols = spec.shape
+    snapped = np.floor(c / r + 0.5)                     # centre in whole cells
+    origin = (snapped - np.array([cols, rows]) / 2.0) * r
+    origin = [round(float(v), 12) + 0.0 for v in origin]
+    return {"frame": frame, "resolution": float(r), "origin": origin, "shape": [rows, cols],
+            "yaw_bins": spec.yaw_bins}
+
+
+def world_to_cell(grid: Mapping[str, Any], xy: ArrayLike) -> NDArray[np.int64]:
+    """Cell (row, col) of world points; (-1, -1) for points outside the grid.
+
+    Parameters
+    ----------
+    grid : dict
+        Grid metadata (``origin``, ``resolution``, ``shape``).
+    xy : (P, 2) array_like of float
+        Points (x, y) in the grid's frame [m].
+
+    Returns
+    -------
+    (P, 2) ndarray of int64
+        ``[i, j]`` with ``i = floor((y - origin_y) / r)``, ``j = floor((x - origin_x) / r)``.
+    """
+    p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    ij = _cells_of(p, grid["origin"], float(grid["resolution"]), tuple(grid["shape"]))
+    return ij
+
+
+def cell_to_world(grid: Mapping[str, Any], ij: ArrayLike) -> NDArray[np.float64]:
+    """World (x, y) [m] of the centres of cells ``ij`` ((P, 2) array of row, col).
+
+    >>> cell_to_world({"origin": [-1.0, 2.0], "resolution": 0.5, "shape": [4, 4]}, [[0, 0], [1, 3]])
+    array([[-0.75,  2.25],
+           [ 0.75,  2.75]])
+    """
+    a = np.asarray(ij, dtype=np.float64).reshape(-1, 2)
+    r = float(grid["resolution"])
+    ox, oy = grid["origin"]
+    return np.column_stack([ox + (a[:, 1] + 0.5) * r, oy + (a[:, 0] + 0.5) * r])
+
+
+def yaw_bin_centers(n: int) -> NDArray[np.float64]:
+    """Yaw [rad] at the centre of each of ``n`` bins: ``2*pi*k/n`` (bin 0 faces +x).
+
+    >>> np.degrees(yaw_bin_centers(4))
+    array([  0.,  90., 180., 270.])
+    """
+    return 2.0 * np.pi * np.arange(int(n)) / int(n)
+
+
+def yaw_to_bin(yaw: ArrayLike, n: int) -> NDArray[np.int64]:
+    """Index of the yaw bin holding ``yaw`` [rad] (any real angle), of ``n`` bins.
+
+    >>> yaw_to_bin([0.0, 0.19, -0.19, 0.2, np.pi / 2, 3 * np.pi], 16)   # bins are 22.5° wide
+    array([0, 0, 0, 1, 4, 8])
+    """
+    k = np.floor(np.asarray(yaw, dtype=np.float64) * n / (2.0 * np.pi) + 0.5).astype(np.int64)
+    return np.mod(k, int(n))
+
+
+def layer_names(robot: RobotProfile) -> list[str]:
+    """All layer names of a result for ``robot``: the base names, then per mode feasible and cost."""
+    names = list(LAYER_NAMES_BASE)
+    for m in robot.modes:
+        names += [f"feasible/{m.name}", f"cost/{m.name}"]
+    return names
+
+
+def _cells_of(xy: NDArray[np.float64], origin: Any, r: float, shape: tuple[int, int]) -> NDArray[np.int64]:
+    """(P, 2) row, col of points; (-1, -1) outside."""
+    flat = _flat_cells(xy[:, 0], xy[:, 1], origin, r, shape)
+    out = np.full((xy.shape[0], 2), -1, dtype=np.int64)
+    ok = flat >= 0
+    out[ok, 0], out[ok, 1] = np.divmod(flat[ok], shape[1])
+    return out
+
+
+def _flat_cells(x: NDArray[np.float64], y: NDArray[np.float64], origin: Any, r: float,
+                shape: tuple[int, int]) -> NDArray[np.int64]:
+    """Flat cell index ``i * cols + j`` of points (x, y); -1 outside."""
+    rows, cols = shape
+    j = np.floor((x - float(origin[0])) / r)
+    i = np.floor((y - float(origin[1])) / r)
+    inside = (i >= 0) & (i < rows) & (j >= 0) & (j < cols)
+    flat = np.where(inside, i * cols + j, -1.0)
+    return flat.astype(np.int64)
+
+
+# --------------------------------------------------------------------------- footprints
+
+def footprint_kernels(mode: Mode, resolution: float, yaw_bins: int, inflation: float = 0.0) -> NDArray[np.bool_]:
+    """Cells covered by a mode's footprint ellipse, per yaw bin.
+
+    Parameters
+    ----------
+    mode : Mode
+        Semi-axes ``(a, b)`` and centre offset ``(center_x, center_y)`` in the base frame [m].
+    resolution : float
+        Cell edge [m].
+    yaw_bins : int
+        Number of bins n; bin k is yaw ``2*pi*k/n``.
+    inflation : float
+        Added to both semi-axes [m].
+
+    Returns
+    -------
+    (n, 2h+1, 2h+1) ndarray of bool
+        ``K[k, h + di, h + dj]`` is True when the cell ``di`` rows (+y) and ``dj`` columns (+x)
+        away from the base's cell is covered at yaw bin k: its centre lies inside the ellipse
+        centred at ``R(yaw_k) @ (center_x, center_y)`` with its a-axis along ``yaw_k``. The cell
+        nearest to the ellipse centre is always covered.
+
+    Examples
+    --------
+    >>> walk = Mode("w", (-0.2, -0.05, 0.0), (0.2, 0.05, 1.0))      # 0.4 m long, 0.1 m wide
+    >>> k = footprint_kernels(walk, 0.1, 4)
+    >>> k.shape, int(k[0].sum())               # h = 3: centre cell at [3, 3]
+    ((4, 7, 7), 5)
+    >>> bool(k[0][3, 5]), bool(k[0][5, 3]), bool(k[1][5, 3])   # yaw 0 reaches +x; yaw 90° reaches +y
+    (True, False, True)
+    """
+    a, b, _ = mode.semi_axes
+    cx, cy, _ = mode.center
+    a, b = a + inflation, b + inflation
+    h = int(math.ceil((max(a, b) + math.hypot(cx, cy)) / resolution)) + 1
+    off = np.arange(-h, h + 1) * resolution
+    dy, dx = np.meshgrid(off, off, indexing="ij")                      # (H, W): row offset = y
+    yaw = yaw_bin_centers(yaw_bins)[:, None, None]
+    c, s = np.cos(yaw), np.sin(yaw)
+    px = dx[None] - (cx * c - cy * s)
+    py = dy[None] - (cx * s + cy * c)
+    qx = px * c + py * s                                               # into the body frame
+    qy = -px * s + py * c
+    kern = (qx / a) ** 2 + (qy / b) ** 2 <= 1.0 + 1e-9
+    empty = ~kern.reshape(yaw_bins, -1).any(axis=1)
+    if empty.any():
+        nearest = np.argmin((px ** 2 + py ** 2).reshape(yaw_bins, -1), axis=1)
+        flat = kern.reshape(yaw_bins, -1)
+        flat[np.flatnonzero(empty), nearest[empty]] = True
+    return kern
+
+
+def _erode(ok: NDArray[np.bool_], kernels: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """``out[k, i, j]`` = all ``ok`` under ``kernels[k]`` centred at (i, j); outside the grid is not ok.
+
+    A correlation of the not-ok mask with each distinct kernel (yaw and yaw + 180° often
+    rasterise alike), by FFT in single precision for all of them at once: the counts are
+    small integers, so thresholding at 0.5 is exact.
+    """
+    n, hh, _ = kernels.shape
+    h = hh // 2
+    rows, cols = ok.shape
+    uniq, inverse = np.unique(kernels.reshape(n, -1), axis=0, return_inverse=True)
+    uniq = uniq.reshape(-1, hh, hh)
+    bad = np.pad((~ok).astype(np.float32), h, constant_values=1.0)
+    # Rounding error of an FFT convolution is about eps * log2(N) * |bad|_2 * |kernel|_2; keep it << 0.5.
+    err = 1.2e-7 * math.log2(bad.size + 1) * math.sqrt(float(bad.sum()) * float(uniq.sum(axis=1).max()))
+    dtype = np.float32 if err < 0.02 else np.float64
+    bad = bad.astype(dtype, copy=False)
+    flipped = np.ascontiguousarray(uniq[:, ::-1, ::-1], dtype=dtype)      # correlation = flipped convolution
+    per = max(1, _FFT_CHUNK_ELEMENTS // bad.size)
+    free = np.empty((uniq.shape[0], rows, cols), dtype=np.bool_)
+    for start in range(0, uniq.shape[0], per):
+        count = fftconvolve(bad[None], flipped[start:start + per], mode="valid", axes=(1, 2))
+        free[start:start + per] = count < 0.5
+    return free[inverse.reshape(-1)]
+
+
+# --------------------------------------------------------------------------- face sampling
+
+@lru_cache(maxsize=64)
+def _subtriangle_centroids(k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Barycentric (u, w) of the centroids of the k*k equal sub-triangles of a triangle."""
+    i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    up = (i + j) <= k - 1
+    down = (i + j) <= k - 2
+    u = np.concatenate([(i[up] + 1 / 3) / k, (i[down] + 2 / 3) / k])
+    w = np.concatenate([(j[up] + 1 / 3) / k, (j[down] + 2 / 3) / k])
+    u.flags.writeable = False
+    w.flags.writeable = False
+    return u, w
+
+
+@dataclass(frozen=True, slots=True)
+class _Samples:
+    """Points covering a mesh's faces: ``x, y, z`` (S,) [m], the centroid of a sub-triangle;
+    ``top`` (S,) the height of its highest corner [m]; ``face`` (S,) index of the face (None:
+    sample s is face s, one sample per face); ``weight`` (S,) = face area * area fraction [m^2]."""
+
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    z: NDArray[np.float64]
+    top: NDArray[np.float64]
+    face: NDArray[np.int64] | None
+    weight: NDArray[np.float64]
+
+    def per_face(self, values: NDArray[Any]) -> NDArray[Any]:
+        """``values`` (F, ...) of each sample's face."""
+        return values if self.face is None else np.take(values, self.face, axis=0)
+
+
+def _sample_faces(vertices: NDArray[np.float64], faces: NDArray[np.int64], spacing: float,
+                  area: NDArray[np.float64] | None = None, with_top: bool = True) -> _Samples:
+    """Sample every face at ``spacing`` (its centroid when its longest edge is <= spacing).
+
+    ``area`` (F,) [m^2] is computed from the vertices when not given; weights are floored at
+    1e-12 m^2 so that degenerate faces still count. ``with_top=False`` leaves ``top`` = ``z``.
+    """
+    vt = np.ascontiguousarray(vertices.T)                              # (3, V): np.take on rows is fast
+    ft = np.ascontiguousarray(faces.T)
+    a = np.take(vt, ft[0], axis=1)
+    e0 = np.take(vt, ft[1], axis=1) - a
+    e1 = np.take(vt, ft[2], axis=1) - a
+    if area is None:
+        cx = e0[1] * e1[2] - e0[2] * e1[1]
+        cy = e0[2] * e1[0] - e0[0] * e1[2]
+        cz = e0[0] * e1[1] - e0[1] * e1[0]
+        area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+    area = np.maximum(area, 1e-12)
+    e2 = e1 - e0
+    longest2 = np.maximum(np.maximum((e0 * e0).sum(0), (e1 * e1).sum(0)), (e2 * e2).sum(0))
+    c = a + (e0 + e1) * (1.0 / 3.0)
+    if with_top:
+        zmax = a[2] + np.maximum(np.maximum(e0[2], e1[2]), 0.0)     # highest and lowest corner
+        zmin = a[2] + np.minimum(np.minimum(e0[2], e1[2]), 0.0)
+    else:
+        zmax = zmin = c[2]
+    big = np.flatnonzero(longest2 > spacing * spacing * (1.0 + 1e-9))
+    if big.size == 0:
+        return _Samples(c[0], c[1], c[2], zmax, None, area)
+    small = np.ones(faces.shape[0], dtype=bool)
+    small[big] = False
+    one = np.flatnonzero(small)
+    parts, tops, idx, weight = [c[:, one]], [zmax[one]], [one], [area[one]]
+    k = np.minimum(np.ceil(np.sqrt(longest2[big]) / spacing - 1e-9), _MAX_SUBDIVISION).astype(np.int64)
+    for kk in np.unique(k):                       # a few distinct subdivision levels, not faces
+        sel = big[k == kk]
+        u, w = _subtriangle_centroids(int(kk))
+        p = (a[:, sel, None] + u[None, None, :] * e0[:, sel, None] + w[None, None, :] * e1[:, sel, None])
+        parts.append(p.reshape(3, -1))
+        # Sub-triangles are the face scaled by 1/k, upright (the first k(k+1)/2) or point-reflected.
+        up = np.arange(u.size) < kk * (kk + 1) // 2
+        rise = np.where(up[None, :], (zmax[sel] - c[2, sel])[:, None], (c[2, sel] - zmin[sel])[:, None]) / kk
+        tops.append((p[2] + rise).reshape(-1))
+        idx.append(np.repeat(sel, u.size))
+        weight.append(np.repeat(area[sel] / (kk * kk), u.size))
+    pts = np.concatenate(parts, axis=1)
+    return _Samples(pts[0], pts[1], pts[2], np.concatenate(tops), np.concatenate(idx), np.concatenate(weight))
+
+
+# --------------------------------------------------------------------------- input
+
+@dataclass(frozen=True, slots=True)
+class _Surface:
+    vertices: NDArray[np.float64]
+    faces: NDArray[np.int64]
+    normal: NDArray[np.float64]
+    slope: NDArray[np.float64]
+    area: NDArray[np.float64]
+    c_vertices: NDArray[np.float64]
+    c_faces: NDArray[np.int64]
+    rough: NDArray[np.float64]
+    rough_paper: NDArray[np.float64]
+    cloud: NDArray[np.float64]
+
+
+def _attr(obj: Any, path: str) -> Any:
+    cur = obj
+    for part in path.split("."):
+        if not hasattr(cur, part):
+            raise InvalidInputError(f"`surface` has no attribute `{path}`", field=f"surface.{path}")
+        cur = getattr(cur, part)
+    return cur
+
+
+def _points(obj: Any, path: str) -> NDArray[np.float64]:
+    a = np.asarray(_attr(obj, path), dtype=np.float64)
+    if a.size == 0:
+        return np.zeros((0, 3))
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise InvalidInputError(f"`surface.{path}` must have shape (N, 3), got {a.shape}", field=f"surface.{path}")
+    if not np.all(np.isfinite(a)):
+        raise InvalidInputError(f"`surface.{path}` must be finite", field=f"surface.{path}")
+    return a
+
+
+def _faces(obj: Any, path: str, n_vertices: int) -> NDArray[np.int64]:
+    f = np.asarray(_attr(obj, path))
+    if f.size == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+        raise InvalidInputError(f"`surface.{path}` must be an (F, 3) integer array, got {f.shape} {f.dtype}",
+                                field=f"surface.{path}")
+    if f.min() < 0 or f.max() >= n_vertices:
+        raise InvalidInputError(f"`surface.{path}` indexes vertices outside 0..{n_vertices - 1}",
+                                field=f"surface.{path}")
+    return f.astype(np.int64, copy=False)
+
+
+def _per_face(obj: Any, path: str, n: int, width: int | None = None) -> NDArray[np.float64]:
+    a = np.asarray(_attr(obj, path), dtype=np.float64)
+    want = (n,) if width is None else (n, width)
+    if a.size == 0 and n == 0:
+        return np.zeros(want)
+    if a.shape != want:
+        raise InvalidInputError(f"`surface.{path}` must have shape {want}, got {a.shape}", field=f"surface.{path}")
+    return a
+
+
+def _read_surface(surface: Any) -> _Surface:
+    v = _points(surface, "mesh.vertices")
+    f = _faces(surface, "mesh.faces", v.shape[0])
+    nf = f.shape[0]
+    normal = _per_face(surface, "face_normal", nf, 3)
+    slope = _per_face(surface, "face_slope_deg", nf)
+    area = _per_face(surface, "face_area_m2", nf)
+    cv = _points(surface, "centroid_mesh.vertices")
+    cf = _faces(surface, "centroid_mesh.faces", cv.shape[0])
+    rough = _per_face(surface, "face_roughness", cf.shape[0])
+    rough_p = _per_face(surface, "face_roughness_paper", cf.shape[0])
+    cloud = _points(surface, "cloud_world")
+    for name, arr in (("face_normal", normal), ("face_slope_deg", slope), ("face_area_m2", area)):
+        if not np.all(np.isfinite(arr)):
+            raise InvalidInputError(f"`surface.{name}` must be finite", field=f"surface.{name}")
+    return _Surface(v, f, normal, slope, area, cv, cf, rough, rough_p, cloud)
+
+
+# --------------------------------------------------------------------------- layers
+
+def compute_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy: tuple[float, float],
+                   frame: str = "world") -> LayerResult:
+    """Rasterise an analysed scan into the layers of the module docstring.
+
+    Parameters
+    ----------
+    surface : object
+        Has ``mesh.vertices`` (V, 3) [m, world], ``mesh.faces`` (F, 3) int, ``face_normal``
+        (F, 3) unit normals towards the sensor, ``face_slope_deg`` (F,) [deg, 0..180],
+        ``face_area_m2`` (F,), ``centroid_mesh.vertices`` (C, 3) and ``.faces`` (G, 3),
+        ``face_roughness`` and ``face_roughness_paper`` (G,), and ``cloud_world`` (K, 3) [m, world].
+        (:class:`sre.pipeline.Analysis` has them.)
+    robot : RobotProfile
+        Modes with their extents, limits and cost weights.
+    spec : GridSpec
+        Grid geometry and thresholds (a mapping is accepted, see :meth:`GridSpec.from_mapping`).
+    center_xy : (2,) tuple of float
+        Robot position (x, y) in the world frame [m]; the grid is centred on it, snapped.
+    frame : str
+        Name of the world frame, copied into the metadata.
+
+    Returns
+    -------
+    LayerResult
+        ``grid`` metadata and ``layers`` (see :func:`layer_names`).
+
+    Raises
+    ------
+    InvalidInputError
+        If ``surface`` lacks an attribute or an array has the wrong shape or is not finite,
+        or ``center_xy`` / ``frame`` are malformed.
+    InvalidParameterError
+        If ``spec`` or ``robot`` are invalid.
+    """
+    spec = GridSpec.from_mapping(spec)
+    robot = RobotProfile.from_any(robot)
+    grid = grid_metadata(spec, center_xy, frame)
+    s = _read_surface(surface)
+    rows, cols = spec.shape
+    ncell = rows * cols
+    r = spec.resolution
+    band, gap = spec.support_band_m, spec.clearance_gap
+    origin = grid["origin"]
+
+    # Support layer from the sampled mesh faces (only samples inside the grid are kept).
+    smp = _sample_faces(s.vertices, s.faces, spec.sample_spacing_m, s.area)
+    cell_all = _flat_cells(smp.x, smp.y, origin, r, (rows, cols))
+    inside = np.flatnonzero(cell_all >= 0)
+    cell, z = cell_all[inside], smp.z[inside]
+    fidx = inside if smp.face is None else smp.face[inside]          # face of each kept sample
+    w = smp.weight[inside]
+    slope_s = np.take(s.slope, fidx)
+    support = slope_s < SUPPORT_MAX_SLOPE_DEG
+    z0 = np.full(ncell, np.inf)
+    np.minimum.at(z0, cell[support], z[support])
+    lay = np.flatnonzero(support & (z <= np.take(z0, cell) + band))     # the support layer
+    cl, wl, zl = cell[lay], w[lay], z[lay]
+    wsum = np.bincount(cl, wl, minlength=ncell)
+    known = np.bincount(cl, minlength=ncell) > 0
+
+    def wmean(values: NDArray[np.float64], c: NDArray[np.int64], wt: NDArray[np.float64],
+              wtot: NDArray[np.float64], where: NDArray[np.bool_]) -> NDArray[np.float64]:
+        out = np.full(ncell, np.nan)
+        np.divide(np.bincount(c, wt * values, minlength=ncell), wtot, out=out, where=where)
+        return out
+
+    elevation = wmean(zl, cl, wl, wsum, known)
+    nl = np.take(s.normal, fidx[lay], axis=0)
+    nsum = [np.bincount(cl, wl * nl[:, d], minlength=ncell) for d in range(3)]
+    slope = np.degrees(np.arctan2(np.hypot(nsum[0], nsum[1]), nsum[2]))
+    slope[~known] = np.nan
+    slope_max = np.full(ncell, -np.inf)
+    np.maximum.at(slope_max, cl, slope_s[lay])
+    slope_max[~known] = np.nan
+
+    # Roughness: centroid-mesh faces on the support surface (within the band of z0).
+    roughness = np.full(ncell, np.nan)
+    roughness_p = np.full(ncell, np.nan)
+    if s.c_faces.shape[0]:
+        cs = _sample_faces(s.c_vertices, s.c_faces, spec.sample_spacing_m, with_top=False)
+        ccell = _flat_cells(cs.x, cs.y, origin, r, (rows, cols))
+        on = np.flatnonzero(ccell >= 0)
+        on = on[np.abs(cs.z[on] - np.take(z0, ccell[on])) <= band]
+        cc, cw = ccell[on], cs.weight[on]
+        g = on if cs.face is None else cs.face[on]
+        cwsum = np.bincount(cc, cw, minlength=ncell)
+        has = known & (cwsum > 0)
+        roughness = wmean(np.take(s.rough, g), cc, cw, cwsum, has)
+        roughness_p = wmean(np.take(s.rough_paper, g), cc, cw, cwsum, has)
+
+    # Relief of the support layer: twice the weighted std of its heights about its mean plane.
+    xl, yl = smp.x[inside][lay], smp.y[inside][lay]
+    xm, ym = wmean(xl, cl, wl, wsum, known), wmean(yl, cl, wl, wsum, known)
+    nz = np.maximum(nsum[2], 0.1 * np.sqrt(nsum[0] ** 2 + nsum[1] ** 2 + nsum[2] ** 2))   # slope <= 84°
+    gx = np.divide(nsum[0], nz, out=np.zeros(ncell), where=known)
+    gy = np.divide(nsum[1], nz, out=np.zeros(ncell), where=known)
+    resid = (zl - np.take(elevation, cl) + (xl - np.take(xm, cl)) * np.take(gx, cl)
+             + (yl - np.take(ym, cl)) * np.take(gy, cl))
+    relief = 2.0 * np.sqrt(np.divide(np.bincount(cl, wl * resid * resid, minlength=ncell), wsum,
+                                     out=np.zeros(ncell), where=known))
+
+    # Content: every face sample and cloud point. Overhead above z0 + gap; terrain up to it,
+    # when it is not the support layer itself (above z0 + band, or a non-support face).
+    if s.cloud.shape[0]:
+        ccloud = _flat_cells(s.cloud[:, 0], s.cloud[:, 1], origin, r, (rows, cols))
+        kept = np.flatnonzero(ccloud >= 0)
+        content_cell = np.concatenate([cell, ccloud[kept]])
+        content_z = np.concatenate([z, s.cloud[kept, 2]])
+        not_support = np.concatenate([~support, np.zeros(kept.size, dtype=bool)])
+    else:
+        content_cell, content_z, not_support = cell, z, ~support
+    above0 = content_z - np.take(z0, content_cell)                    # -inf where the cell is unknown
+    # Terrain reaches up to the top corner of a face's sample (a post's side, a riser's edge).
+    top0 = np.concatenate([smp.top[inside], content_z[z.size:]]) - np.take(z0, content_cell)
+    terrain = np.flatnonzero((above0 <= gap) & ((top0 > band) | (not_support & (top0 > 0))))
+    rise = np.zeros(ncell)
+    np.maximum.at(rise, content_cell[terrain], np.minimum(top0[terrain], gap))
+    over = np.flatnonzero(above0 > gap)
+    rel = content_z[over] - np.take(elevation, content_cell[over])    # cells with overhead content are known
+    over_ok = rel <= spec.max_clearance
+    clearance = np.full(ncell, np.inf)
+    np.minimum.at(clearance, content_cell[over][over_ok], rel[over_ok])
+    clearance[~known] = np.nan
+
+    # Step: neighbour elevation differences, the relief and the terrain rise inside the cell.
+    elev2 = elevation.reshape(rows, cols)
+    padded = np.pad(elev2, 1, constant_values=np.nan)
+    step = np.maximum(rise, relief).reshape(rows, cols)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di or dj:
+                nb = padded[1 + di:1 + di + rows, 1 + dj:1 + dj + cols]
+                step = np.fmax(step, np.abs(elev2 - nb))
+    known2 = known.reshape(rows, cols)
+    step[~known2] = np.nan
+
+    base = {
+        "elevation": elev2, "slope_deg": slope.reshape(rows, cols), "slope_max_deg": slope_max.reshape(rows, cols),
+        "roughness": roughness.reshape(rows, cols), "roughness_paper": roughness_p.reshape(rows, cols),
+        "step": step, "clearance": clearance.reshape(rows, cols),
+    }
+    per_mode: dict[str, NDArray[Any]] = {}
+    costs = []
+    for m in robot.modes:
+        feasible, cost = _mode_layers(m, base, known2, spec)
+        per_mode[f"feasible/{m.name}"] = feasible.astype(np.uint8)
+        per_mode[f"cost/{m.name}"] = cost.astype(np.float32)
+        costs.append(cost)
+    stack = np.stack(costs)
+    best = np.argmin(np.where(np.isnan(stack), np.inf, stack), axis=0)
+    cost_min = np.take_along_axis(stack, best[None], axis=0)[0]
+    mode_layer = np.where(known2 & (cost_min < 1.0), best, UNKNOWN_MODE).astype(np.uint8)
+
+    layers: dict[str, NDArray[Any]] = {name: base[name].astype(np.float32) for name in base}
+    layers["known"] = known2.astype(np.uint8)
+    layers["cost"] = cost_min.astype(np.float32)
+    layers["mode"] = mode_layer
+    layers = {name: layers[name] for name in LAYER_NAMES_BASE}
+    layers.update(per_mode)
+    return LayerResult(grid=grid, layers=layers)
+
+
+def _mode_layers(m: Mode, base: Mapping[str, NDArray[np.float64]], known: NDArray[np.bool_],
+                 spec: GridSpec) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """(yaw_bins, rows, cols) feasibility and (rows, cols) cost of one mode (see the module docstring)."""
+    slope, rough, step, clear = base["slope_deg"], base["roughness"], base["step"], base["clearance"]
+    height = m.height
+    ok = (known & (slope <= m.max_slope_deg) & (rough <= m.max_roughness) & (step <= m.max_step)
+          & (clear >= height))
+    feasible = _erode(ok, footprint_kernels(m, spec.resolution, spec.yaw_bins, spec.footprint_inflation))
+
+    def term(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.nan_to_num(np.clip(x, 0.0, 1.0), nan=1.0)
+
+    weights = (m.w_slope, m.w_roughness, m.w_step, m.w_clearance)
+    wtot = float(sum(weights))
+    if wtot > 0:
+        margin = np.clip((clear - height) / spec.clearance_margin, 0.0, 1.0)
+        raw = (m.w_slope * term(slope / m.max_slope_deg) + m.w_roughness * term(rough / m.max_roughness)
+               + m.w_step * term(step / m.max_step) + m.w_clearance * term(1.0 - margin)) / wtot
+    else:
+        raw = np.zeros(known.shape)
+    cost = np.where(feasible.any(axis=0), np.minimum(raw, _COST_MAX_TRAVERSABLE), 1.0)
+    cost[~known] = np.nan
+    return feasible, cost
