@@ -5,8 +5,9 @@ sensor origin ``o``, so the sensed surface is a height field over the sphere of 
 directions. We
 
 1. project the points on the unit sphere around ``o`` (``u_i = (p_i - o) / |p_i - o|``);
-2. take the convex hull of the ``u_i`` (qhull): its facets are exactly the spherical
-   Delaunay triangulation of the directions. It is one sheet by construction (each
+2. triangulate the ``u_i`` on the sphere (spherical Delaunay: the facets of their convex
+   hull; computed as the planar Delaunay triangulation of their stereographic projection,
+   :mod:`sre._delaunay`, with qhull's hull kept as the reference). It is one sheet by construction (each
    viewing direction is covered at most once), it wraps around 360° sweeps without a
    seam, and it has no trouble with coplanar voxel lattices, on which a 3-D Delaunay of
    the points themselves fails (a flat floor is coplanar in 3-D, never on the sphere);
@@ -42,6 +43,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, QhullError
+
+from ._delaunay import view_sphere_triangles
 
 __all__ = ["Mesh", "view_sphere_mesh", "refine_faces", "face_geometry", "FaceGeometry"]
 
@@ -91,7 +94,7 @@ def _enclosing_radius(edges: NDArray[np.float64], area: NDArray[np.float64]) -> 
 
 
 def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
-                     max_incidence_deg: float = 90.0) -> Mesh:
+                     max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast") -> Mesh:
     """Single-sheet mesh of points seen from ``origin``, keeping triangles of enclosing radius <= alpha.
 
     Parameters
@@ -104,6 +107,10 @@ def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], a
         Largest enclosing-ball radius of a kept triangle [m].
     max_incidence_deg : float
         Largest angle between a kept triangle's normal and its line of sight [deg]; 90 keeps all.
+    implementation : {'fast', 'reference'}
+        'fast': Delaunator on a stereographic projection of the directions
+        (:mod:`sre._delaunay`); 'reference': qhull's convex hull of the directions. Both give
+        the spherical Delaunay triangulation, so the kept faces are the same.
 
     Returns
     -------
@@ -120,11 +127,18 @@ def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], a
         return empty
     idx = np.flatnonzero(ok)
     u = d[ok] / r[ok, None]
-    try:
-        hull = ConvexHull(u)
-    except QhullError:
-        return empty  # all directions on one great circle (e.g. one lidar ring): no surface
-    tri = idx[hull.simplices.astype(np.int64)]
+    if implementation == "fast":
+        tri = idx[view_sphere_triangles(u)]
+    elif implementation == "reference":
+        try:
+            hull = ConvexHull(u)
+        except QhullError:
+            return empty  # all directions on one great circle (e.g. one lidar ring): no surface
+        tri = idx[hull.simplices.astype(np.int64)]
+    else:
+        raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
+    if len(tri) == 0:
+        return empty
     geo = face_geometry(pts, tri)
     keep = (geo.area > 0) & (_enclosing_radius(geo.edges, geo.area) <= alpha)
     sight = o - geo.centroid

@@ -30,6 +30,9 @@ def _p(default: Any, unit: str, spec: str, doc: str) -> Any:
 class Params:
     """Analysis parameters (SPEC §0-7). Lengths in metres, angles in degrees where named ``_deg``."""
 
+    implementation: Literal["fast", "reference"] = _p(
+        "fast", "", "-", "'fast': numba Delaunator and cell-bucketed sums; 'reference': qhull and k-d trees "
+        "(slower; the same results up to ties between equally valid triangulations).")
     # §0 / §1: range filter and voxel filter
     r_min: float = _p(0.1, "m", "§0", "Drop points nearer than this to the sensor origin.")
     r_max: float = _p(100.0, "m", "§0", "Drop points farther than this from the sensor origin.")
@@ -94,7 +97,8 @@ class Params:
             raise InvalidParameterError(f"`max_incidence_deg` must be in (0, 90], got {self.max_incidence_deg!r}",
                                         field="max_incidence_deg")
         choices = {"voxel_mode": ("centroid", "round"), "refine_rule": ("strict", "paper"),
-                   "unknown_policy": ("block", "ignore")}
+                   "unknown_policy": ("block", "ignore"),
+                   "implementation": ("fast", "reference")}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise InvalidParameterError(

@@ -15,15 +15,19 @@ array([  0.,  90., 180.])
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
+
+from ._neighbourhood import radius_sum
 
 __all__ = ["smooth_normals", "slope_deg"]
 
 
 def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64], areas: NDArray[np.float64],
-                   radius: float) -> NDArray[np.float64]:
+                   radius: float, implementation: Literal["fast", "reference"] = "fast") -> NDArray[np.float64]:
     """Unit area-weighted mean of the normals of the faces within ``radius`` [m] of each face's centroid.
 
     Parameters
@@ -36,18 +40,25 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
         Face areas [m^2], the weights.
     radius : float
         Neighbourhood radius [m]; 0 returns ``normals`` unchanged.
+    implementation : {'fast', 'reference'}
+        'fast': cell-bucketed sums in numba (:mod:`sre._neighbourhood`); 'reference': k-d tree
+        pairs. Same neighbourhoods; sums differ only in floating-point order.
     """
     if radius <= 0 or len(centroids) == 0:
         return np.array(normals, dtype=np.float64, copy=True)
     weighted = normals * areas[:, None]
-    tree = cKDTree(centroids)
-    pairs = tree.query_pairs(radius, output_type="ndarray")
-    acc = weighted.copy()
-    if len(pairs):
-        i, j = pairs[:, 0], pairs[:, 1]
-        for axis in range(3):
-            acc[:, axis] += np.bincount(i, weights=weighted[j, axis], minlength=len(acc))
-            acc[:, axis] += np.bincount(j, weights=weighted[i, axis], minlength=len(acc))
+    if implementation == "fast":
+        acc = radius_sum(centroids, weighted, radius)
+    elif implementation == "reference":
+        pairs = cKDTree(centroids).query_pairs(radius, output_type="ndarray")
+        acc = weighted.copy()
+        if len(pairs):
+            i, j = pairs[:, 0], pairs[:, 1]
+            for axis in range(3):
+                acc[:, axis] += np.bincount(i, weights=weighted[j, axis], minlength=len(acc))
+                acc[:, axis] += np.bincount(j, weights=weighted[i, axis], minlength=len(acc))
+    else:
+        raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
     norm = np.linalg.norm(acc, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.where(norm[:, None] > 0, acc / norm[:, None], normals)

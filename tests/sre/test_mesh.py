@@ -76,7 +76,9 @@ def test_full_360_sweep_has_no_seam():
 def test_no_quadratic_cost_and_degenerate_inputs():
     assert view_sphere_mesh(np.zeros((0, 3)), np.zeros(3), 0.2).n_faces == 0
     ring = np.stack([np.cos(np.linspace(0, 6, 50)), np.sin(np.linspace(0, 6, 50)), np.zeros(50)], 1)
-    assert view_sphere_mesh(ring, np.zeros(3), 0.2).n_faces == 0  # one lidar ring: no surface, no crash
+    # One lidar ring: its triangles lie along the lines of sight (seen edge-on), so no surface.
+    assert view_sphere_mesh(ring, np.zeros(3), 0.2, max_incidence_deg=85.0).n_faces == 0
+    assert view_sphere_mesh(ring, np.zeros(3), 0.2, 85.0, "reference").n_faces == 0
 
 
 def test_refinement_rules():
