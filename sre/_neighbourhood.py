@@ -1,9 +1,9 @@
 """Fixed-radius neighbourhood sums (numba), the fast path of the §3 normal averaging.
 
 ``radius_sum(p, v, r)[i] = sum of v[j] over all j with |p_i - p_j| <= r`` (i itself
-included). Points are bucketed in cubic cells of edge r/2 (sorted once, CSR layout); each
-cell visits the cells of the 5 x 5 x 5 stencil that can hold a point within r, and the
-distance test is exact, so the result equals the k-d-tree pair sum of the reference path
+included). Points are bucketed in cubic cells of edge r (sorted once, CSR layout, with a
+dense cell table when the bounding grid is small enough, else a binary search); each cell
+visits its 3 x 3 x 3 neighbours, and the distance test is exact, so the result equals the k-d-tree pair sum of the reference path
 up to floating-point summation order. Cells are processed in parallel (``numba.prange``).
 """
 
@@ -23,21 +23,13 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "omp"
 
 
-def _stencil() -> NDArray[np.int64]:
-    d = np.arange(-2, 3)
-    off = np.stack(np.meshgrid(d, d, d, indexing="ij"), -1).reshape(-1, 3)
-    # Cells of edge r/2 at offset o can hold a point within r only if their nearest faces are within r.
-    gap = np.maximum(np.abs(off) - 1, 0) * 0.5
-    return off[(gap ** 2).sum(axis=1) <= 1.0 + 1e-12].astype(np.int64)
-
-
-_STENCIL = _stencil()
+_DENSE_TABLE_MAX_CELLS = 16_000_000  # int64 table of at most 128 MB
 
 
 @numba.njit(cache=True, parallel=True)
 def _sum(points: NDArray[np.float64], values: NDArray[np.float64], r2: float, cell_keys: NDArray[np.int64],
          cell_start: NDArray[np.int64], order: NDArray[np.int64], cell_ijk: NDArray[np.int64],
-         stencil: NDArray[np.int64], span: NDArray[np.int64]) -> NDArray[np.float64]:
+         table: NDArray[np.int64], span: NDArray[np.int64]) -> NDArray[np.float64]:
     n_cells = cell_keys.shape[0]
     k = values.shape[1]
     out = np.zeros((points.shape[0], k))
@@ -47,16 +39,21 @@ def _sum(points: NDArray[np.float64], values: NDArray[np.float64], r2: float, ce
         ci = cell_ijk[c, 0]
         cj = cell_ijk[c, 1]
         ck = cell_ijk[c, 2]
-        for s in range(stencil.shape[0]):
-            ni = ci + stencil[s, 0]
-            nj = cj + stencil[s, 1]
-            nk = ck + stencil[s, 2]
+        for s in range(27):
+            ni = ci + s // 9 - 1
+            nj = cj + (s // 3) % 3 - 1
+            nk = ck + s % 3 - 1
             if ni < 0 or nj < 0 or nk < 0 or ni >= span[0] or nj >= span[1] or nk >= span[2]:
                 continue
             key = (ni * span[1] + nj) * span[2] + nk
-            b = np.searchsorted(cell_keys, key)
-            if b >= n_cells or cell_keys[b] != key:
-                continue
+            if table.shape[0] > 0:
+                b = table[key]
+                if b < 0:
+                    continue
+            else:
+                b = np.searchsorted(cell_keys, key)
+                if b >= n_cells or cell_keys[b] != key:
+                    continue
             b0 = cell_start[b]
             b1 = cell_start[b + 1]
             for ia in range(a0, a1):
@@ -81,7 +78,7 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
     v = np.ascontiguousarray(values, dtype=np.float64)
     if len(p) == 0:
         return np.zeros_like(v)
-    cell = radius / 2.0
+    cell = radius
     ijk = np.floor((p - p.min(axis=0)) / cell).astype(np.int64)
     span = ijk.max(axis=0) + 1
     keys = (ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]
@@ -90,4 +87,10 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
     cell_keys, first = np.unique(sorted_keys, return_index=True)
     cell_start = np.append(first, len(p)).astype(np.int64)
     cell_ijk = ijk[order[first]]
-    return _sum(p, v, radius * radius, cell_keys, cell_start, order.astype(np.int64), cell_ijk, _STENCIL, span)
+    n_table = int(span[0]) * int(span[1]) * int(span[2])
+    if n_table <= _DENSE_TABLE_MAX_CELLS:
+        table = np.full(n_table, -1, dtype=np.int64)
+        table[cell_keys] = np.arange(len(cell_keys))
+    else:
+        table = np.empty(0, dtype=np.int64)
+    return _sum(p, v, radius * radius, cell_keys, cell_start, order.astype(np.int64), cell_ijk, table, span)

@@ -46,7 +46,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from ._delaunay import view_sphere_triangles
 
-__all__ = ["Mesh", "view_sphere_mesh", "refine_faces", "face_geometry", "FaceGeometry"]
+__all__ = ["Mesh", "view_sphere_mesh", "view_sphere_mesh_geometry", "refine_faces", "face_geometry", "FaceGeometry"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,6 +95,13 @@ def _enclosing_radius(edges: NDArray[np.float64], area: NDArray[np.float64]) -> 
 
 def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
                      max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast") -> Mesh:
+    """Single-sheet mesh of points seen from ``origin`` (see :func:`view_sphere_mesh_geometry`)."""
+    return view_sphere_mesh_geometry(points, origin, alpha, max_incidence_deg, implementation)[0]
+
+
+def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
+                              max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast"
+                              ) -> tuple[Mesh, FaceGeometry]:
     """Single-sheet mesh of points seen from ``origin``, keeping triangles of enclosing radius <= alpha.
 
     Parameters
@@ -116,10 +123,13 @@ def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], a
     -------
     Mesh
         ``vertices`` is ``points`` itself (unused points have no face); faces point at ``origin``.
+    FaceGeometry
+        Of the returned faces (normals towards ``origin``).
     """
     pts = np.asarray(points, dtype=np.float64)
     o = np.asarray(origin, dtype=np.float64)
-    empty = Mesh(vertices=pts, faces=np.empty((0, 3), dtype=np.int64))
+    no_face = np.empty((0, 3), dtype=np.int64)
+    empty = (Mesh(vertices=pts, faces=no_face), face_geometry(pts, no_face))
     d = pts - o
     r = np.linalg.norm(d, axis=1)
     ok = r > 1e-9
@@ -137,6 +147,11 @@ def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], a
         tri = idx[hull.simplices.astype(np.int64)]
     else:
         raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
+    # Cheap pre-filter: a triangle within an α-ball has no side longer than 2α.
+    v = pts[tri]
+    longest2 = np.maximum(np.maximum(((v[:, 1] - v[:, 0]) ** 2).sum(1), ((v[:, 2] - v[:, 0]) ** 2).sum(1)),
+                          ((v[:, 2] - v[:, 1]) ** 2).sum(1))
+    tri = tri[longest2 <= 4.0 * alpha * alpha]
     if len(tri) == 0:
         return empty
     geo = face_geometry(pts, tri)
@@ -149,7 +164,12 @@ def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], a
     tri, towards = tri[keep], towards[keep]
     flip = towards < 0
     tri[flip] = tri[flip][:, [0, 2, 1]]
-    return Mesh(vertices=pts, faces=np.ascontiguousarray(tri))
+    normal = geo.normal[keep]
+    normal[flip] *= -1.0
+    edges = geo.edges[keep]
+    edges[flip] = edges[flip][:, [1, 0, 2]]
+    kept = FaceGeometry(normal=normal, area=geo.area[keep], centroid=geo.centroid[keep], edges=edges)
+    return Mesh(vertices=pts, faces=np.ascontiguousarray(tri)), kept
 
 
 def refine_faces(geo: FaceGeometry, max_area: float, max_edge: float,

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .ellipse import ModeResult, place_modes
 from .errors import EmptyCloudError, InvalidInputError
-from .mesh import Mesh, face_geometry, refine_faces, view_sphere_mesh
+from .mesh import Mesh, refine_faces, view_sphere_mesh_geometry
 from .params import Params
 from .plane import FieldOfView, VirtualPlane, virtual_plane
 from .report import build_report
@@ -186,8 +186,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     with clock.stage("voxel"):
         vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode)
     with clock.stage("mesh"):
-        raw_mesh = view_sphere_mesh(vox.points, origin, p.alpha, p.max_incidence_deg, p.implementation)
-        geo = face_geometry(raw_mesh.vertices, raw_mesh.faces)
+        raw_mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha, p.max_incidence_deg,
+                                                  p.implementation)
         keep = refine_faces(geo, p.max_face_area, p.face_edge_limit, p.refine_rule)
         mesh = Mesh(vertices=raw_mesh.vertices, faces=raw_mesh.faces[keep])
         normal_raw, area, centroid = geo.normal[keep], geo.area[keep], geo.centroid[keep]
@@ -195,8 +195,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation)
         slope = slope_deg(normal)
     with clock.stage("roughness"):
-        c_raw = view_sphere_mesh(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg, p.implementation)
-        c_geo = face_geometry(c_raw.vertices, c_raw.faces)
+        c_raw, c_geo = view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
+                                                 p.implementation)
         c_keep = refine_faces(c_geo, p.max_face_area, 2.0 * p.centroid_alpha_m if p.max_face_edge is None
                               else p.max_face_edge, p.refine_rule)
         c_mesh = Mesh(vertices=centroid, faces=c_raw.faces[c_keep])

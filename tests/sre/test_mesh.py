@@ -88,3 +88,15 @@ def test_refinement_rules():
     np.testing.assert_array_equal(refine_faces(geo, 0.05, 0.4, "strict"), [True, False, False])
     # The paper's literal rule keeps a face whose area is within T_A or any side within T_L.
     np.testing.assert_array_equal(refine_faces(geo, 0.05, 0.4, "paper"), [True, False, True])
+
+
+def test_returned_geometry_matches_the_faces():
+    from sre.mesh import view_sphere_mesh_geometry
+
+    rng = np.random.default_rng(11)
+    pts = _grid_floor(2.0, 0.02)
+    pts[:, 2] += rng.normal(0, 0.005, len(pts))
+    mesh, geo = view_sphere_mesh_geometry(pts, np.array([0.3, -0.2, 1.0]), 0.2, 85.0)
+    again = face_geometry(mesh.vertices, mesh.faces)
+    for name in ("normal", "area", "centroid", "edges"):
+        np.testing.assert_allclose(getattr(geo, name), getattr(again, name), atol=1e-12)
