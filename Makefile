@@ -16,9 +16,13 @@ $(STAMP): pyproject.toml scripts/system-deps
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/sre demo --out demo-output
+	@echo "SRE service on http://127.0.0.1:8000 (API docs: /docs; Ctrl-C stops it). Try, in another shell:"
+	@echo "  $(BIN)/python -m api.example_scan --format json --layers cost > /tmp/sre-scan.json"
+	@echo "  curl -s -H 'Content-Type: application/json' -H 'Accept: application/json' --data-binary @/tmp/sre-scan.json http://127.0.0.1:8000/v1/analyze | head -c 400"
+	$(BIN)/sre serve --host 127.0.0.1 --port 8000
 
-demo: run
+demo: $(STAMP)
+	$(BIN)/sre demo --out demo-output
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -266,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
+    sub.add_parser("serve", help="run the HTTP service (sre serve --help)", add_help=False)
     a = sub.add_parser("analyze", help="analyse one scan file", description=_DESCRIPTION, epilog=_ANALYZE_EPILOG,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     a.add_argument("file", metavar="FILE", help="scan file (.pcd .ply .xyz .txt .csv .npy .bin)")
@@ -521,6 +522,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     stdout, stderr = sys.stdout, sys.stderr
     args_list = list(sys.argv[1:] if argv is None else argv)
+    if args_list[:1] == ["serve"]:
+        # The HTTP service is the one command outside `sre`: imported only here, on demand.
+        from service.cli import main as serve_main
+
+        return serve_main(args_list[1:])
     parser = build_parser()
     try:
         try:

@@ -1,0 +1,384 @@
+"""The versioned (``/v1``) request and response schemas, and their validation.
+
+The pydantic models are the contract: the server validates requests with them and
+publishes them in its OpenAPI schema (``/openapi.json``, ``/docs``); the Python client
+builds requests and reads answers with the same module. Bodies are msgpack (primary) or
+JSON; arrays use the codec of :mod:`api.codec`.
+
+Request (``POST /v1/analyze``)::
+
+    points          {dtype: "<f4" | "<f8", shape: [N, k >= 3], data}   x, y, z [m], sensor frame
+    cloud           sensor_msgs/PointCloud2 map (instead of points)     see api.pointcloud2
+    pose            T_world_base: {position, orientation: [qx, qy, qz, qw]} | {position, rpy} | {matrix}
+    sensor_to_base  T_base_sensor, same forms; both default identity
+    direction       heading of motion, world yaw [rad]; default the base's yaw
+    robot           {modes: [...]} or a list of modes (name, size | extents_min/extents_max, limits)
+    params          analysis parameters by name (GET /v1/info lists them)
+    grid            {size: [x, y] [m], resolution [m], yaw_bins, ...}
+    layers          names of the layers to return; default all
+    stamp, frame_id echoed back (stamp: seconds, or {sec, nanosec}); frame_id names the pose's frame
+
+Response::
+
+    version, stamp, frame_id, stats (the core report), modes, recommended_mode,
+    grid {frame, resolution, origin, shape, yaw_bins}, layers {name: array}, timings_ms
+
+>>> req = parse_request({"points": {"dtype": "<f8", "shape": [1, 3], "data": bytes(24)}}, max_points=10)
+>>> req.points.shape, req.analyze_kwargs()["pose"]
+((1, 3), None)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal, Mapping
+
+from numpy.typing import NDArray
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    NonNegativeInt,
+    ValidationError,
+    WithJsonSchema,
+    model_validator,
+)
+
+from sre.params import PARAM_DOCS
+from sre.robot import Mode
+
+from .codec import POINT_DTYPES, decode_array, decode_data, encode_array, plain
+from .errors import InvalidRequestError, PayloadTooLargeError
+from .pointcloud2 import point_count, xyz_of
+
+__all__ = [
+    "API_VERSION", "ArrayObject", "PointsArray", "PointField", "PointCloud2", "AnalyzeRequest",
+    "AnalyzeResponse", "ErrorBody", "ScanRequest", "parse_request", "check_layers", "build_response",
+    "decode_response", "openapi_components",
+]
+
+API_VERSION = "v1"
+"""Version of this contract; the server serves it under ``/v1``."""
+
+
+def _data(value: Any) -> bytes:
+    return decode_data(value, "data")
+
+
+WireBytes = Annotated[bytes, BeforeValidator(_data), WithJsonSchema(
+    {"type": "string", "format": "byte",
+     "description": "Raw little-endian C-order bytes: a msgpack bin in msgpack, base64 (RFC 4648) in JSON."})]
+
+_STRICT = ConfigDict(extra="forbid", strict=True)
+
+
+class ArrayObject(BaseModel):
+    """An n-d array: ``dtype`` (numpy type string), ``shape`` (C order) and ``data``."""
+
+    model_config = _STRICT
+    dtype: str = Field(description="numpy type string with byte order: '<f4', '<f8', '|u1', ...",
+                       examples=["<f4"])
+    shape: list[NonNegativeInt] = Field(description="Dimensions, C (row-major) order.", examples=[[2, 3]])
+    data: WireBytes
+
+
+class PointsArray(ArrayObject):
+    """The scan: (N, k >= 3) x, y, z [m] (extra columns ignored) in the sensor frame."""
+
+    dtype: Literal["<f4", "<f8"] = Field(description="'<f4' or '<f8' (little-endian float).")
+
+
+class PointField(BaseModel):
+    """One ``sensor_msgs/PointField``."""
+
+    model_config = _STRICT
+    name: str
+    offset: NonNegativeInt = Field(description="Byte offset within a point.")
+    datatype: Literal[1, 2, 3, 4, 5, 6, 7, 8] = Field(
+        description="INT8=1, UINT8=2, INT16=3, UINT16=4, INT32=5, UINT32=6, FLOAT32=7, FLOAT64=8.")
+    count: int = Field(1, ge=1)
+
+
+class PointCloud2(BaseModel):
+    """A ``sensor_msgs/PointCloud2`` as a map (a ROS node forwards the message as is)."""
+
+    model_config = _STRICT
+    header: dict[str, Any] | None = Field(None, description="Ignored; use the request's stamp and frame_id.")
+    height: NonNegativeInt
+    width: NonNegativeInt
+    fields: list[PointField] = Field(description="Must include x, y and z (FLOAT32 or FLOAT64 or integers).")
+    is_bigendian: bool = False
+    point_step: int = Field(ge=1, description="Bytes per point (fields plus padding).")
+    row_step: NonNegativeInt = Field(description="Bytes per row, >= width * point_step.")
+    data: WireBytes
+    is_dense: bool = False
+
+
+def _pose_schema() -> dict[str, Any]:
+    vec = lambda n, what: {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n,  # noqa: E731
+                           "description": what}
+    pos = vec(3, "x, y, z [m]")
+    return {"description": "A rigid transform; default identity. Quaternions (x, y, z, w) within 1 % of unit "
+                           "length are normalised; rpy = [roll, pitch, yaw] [rad], R = Rz(yaw) Ry(pitch) Rx(roll).",
+            "oneOf": [
+                {"type": "object", "additionalProperties": False,
+                 "properties": {"position": pos, "orientation": vec(4, "quaternion qx, qy, qz, qw")}},
+                {"type": "object", "additionalProperties": False,
+                 "properties": {"position": pos, "rpy": vec(3, "roll, pitch, yaw [rad]")}},
+                {"type": "object", "additionalProperties": False, "required": ["matrix"],
+                 "properties": {"matrix": {"type": "array", "minItems": 4, "maxItems": 4,
+                                           "items": vec(4, "row")}}},
+            ]}
+
+
+def _mode_schema() -> dict[str, Any]:
+    props: dict[str, Any] = {"name": {"type": "string"},
+                             "size": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+                                      "description": "length, width, height [m]; centred in x, y, from z = 0"},
+                             "extents_min": {"type": "array", "items": {"type": "number"}, "minItems": 3,
+                                             "maxItems": 3, "description": "body min corner, base frame [m]"},
+                             "extents_max": {"type": "array", "items": {"type": "number"}, "minItems": 3,
+                                             "maxItems": 3, "description": "body max corner, base frame [m]"}}
+    for f in dataclasses.fields(Mode):
+        if f.name not in props:
+            props[f.name] = {"type": "number", "default": f.default}
+    return {"type": "object", "additionalProperties": False, "required": ["name"], "properties": props}
+
+
+def _params_schema() -> dict[str, Any]:
+    props = {}
+    for name, d in PARAM_DOCS.items():
+        unit = f" [{d['unit']}]" if d["unit"] else ""
+        props[name] = {"description": f"{d['doc']}{unit} ({d['spec']})", "default": d["default"]}
+    return {"type": "object", "additionalProperties": False, "properties": props,
+            "description": "Analysis parameters by name; unknown names are a 422."}
+
+
+_GRID_SCHEMA = {"type": "object", "description": "Layer grid: size [x, y] [m] (or size_x, size_y), resolution "
+                "[m], yaw_bins, and the thresholds GET /v1/info lists under defaults.grid.",
+                "properties": {"size": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+                               "resolution": {"type": "number"}, "yaw_bins": {"type": "integer"}}}
+
+Pose = Annotated[dict[str, Any] | list[list[float]], WithJsonSchema(_pose_schema())]
+Robot = Annotated[dict[str, Any] | list[dict[str, Any]], WithJsonSchema(
+    {"description": "Locomotion modes in order of preference; default the paper's humanoid (walk, crawl).",
+     "oneOf": [{"type": "object", "properties": {"modes": {"type": "array", "items": _mode_schema()}}},
+               {"type": "array", "items": _mode_schema()}]})]
+Params = Annotated[dict[str, Any], WithJsonSchema(_params_schema())]
+Grid = Annotated[dict[str, Any], WithJsonSchema(_GRID_SCHEMA)]
+Stamp = Annotated[float | int | dict[str, int], WithJsonSchema(
+    {"description": "Echoed: seconds (number) or {sec, nanosec}.",
+     "oneOf": [{"type": "number"}, {"type": "object", "additionalProperties": {"type": "integer"}}]})]
+
+
+class AnalyzeRequest(BaseModel):
+    """Body of ``POST /v1/analyze``: one scan and how to analyse it."""
+
+    model_config = _STRICT
+    points: PointsArray | None = Field(None, description="Required unless `cloud` is given.")
+    cloud: PointCloud2 | None = None
+    pose: Pose | None = Field(None, description="T_world_base (the IMU's roll and pitch included).")
+    sensor_to_base: Pose | None = Field(None, description="T_base_sensor.")
+    direction: float | int | None = Field(None, description="Direction of motion, world yaw [rad].")
+    robot: Robot | None = None
+    params: Params | None = None
+    grid: Grid | None = None
+    layers: list[str] | None = Field(None, description="Names of the layers to return (default all); "
+                                     "GET /v1/info lists them.")
+    stamp: Stamp | None = None
+    frame_id: str | None = Field(None, description="Name of the pose's (world) frame; default 'world'.")
+
+    @model_validator(mode="after")
+    def _one_source(self) -> "AnalyzeRequest":
+        if (self.points is None) == (self.cloud is None):
+            raise ValueError("give exactly one of `points` and `cloud`")
+        return self
+
+
+class GridMeta(BaseModel):
+    frame: str
+    resolution: float = Field(description="[m/cell]")
+    origin: list[float] = Field(description="[x, y] of the outer corner of cell (0, 0) [m]")
+    shape: list[int] = Field(description="[rows, cols]; row = y, column = x")
+    yaw_bins: int = Field(description="Heading bins of feasible/<mode>; bin 0 faces +x")
+
+
+class ModeSummary(BaseModel):
+    name: str
+    feasible: bool
+    ellipse: dict[str, Any] | None
+    score: dict[str, float] | None = Field(description="S = F - A - G and its terms (SPEC §7)")
+    candidates: int
+
+
+class AnalyzeResponse(BaseModel):
+    """Answer of ``POST /v1/analyze`` (msgpack unless ``Accept: application/json``)."""
+
+    version: str = Field(description="Server (sre) version.")
+    stamp: Stamp | None
+    frame_id: str
+    stats: dict[str, Any] = Field(description="The core report: points, mesh, centroid_mesh, slope, roughness, "
+                                  "roughness_paper, virtual_plane, modes, recommended_mode, timings_ms.")
+    modes: list[ModeSummary]
+    recommended_mode: str | None
+    grid: GridMeta | None
+    layers: dict[str, ArrayObject] = Field(description="Layer name -> array; float layers are <f4 with NaN = "
+                                           "unknown, feasible/<m> is |u1 (yaw_bins, rows, cols).")
+    timings_ms: dict[str, float] = Field(description="Core stages plus queue, decode and encode [ms].")
+
+
+class ErrorDetail(BaseModel):
+    code: str = Field(description="undecodable, unauthorized, body_too_large, too_many_points, "
+                      "unsupported_media_type, invalid, queue_full, not_ready, timeout, internal")
+    message: str
+    field: str | None = Field(None, description="The offending request key, dotted (e.g. pose.orientation).")
+
+
+class ErrorBody(BaseModel):
+    """Every error answer, in the request's format."""
+
+    error: ErrorDetail
+
+
+@dataclass(frozen=True)
+class ScanRequest:
+    """A validated request: numpy points plus the keyword arguments of :func:`sre.analyze`."""
+
+    points: NDArray[Any]                 # (N, k >= 3), read-only view of the body's bytes
+    pose: Any = None
+    sensor_to_base: Any = None
+    direction: float | None = None
+    robot: Any = None
+    params: Mapping[str, Any] | None = None
+    grid: Mapping[str, Any] | None = None
+    layers: tuple[str, ...] | None = None
+    stamp: Any = None
+    frame_id: str | None = None
+
+    def analyze_kwargs(self) -> dict[str, Any]:
+        """``sre.analyze(points, **kwargs)``'s keyword arguments."""
+        return {"pose": self.pose, "sensor_to_base": self.sensor_to_base, "direction": self.direction,
+                "robot": self.robot, "params": self.params, "grid": self.grid}
+
+
+def _field_path(obj: Any, loc: tuple[Any, ...], missing: bool) -> str | None:
+    """The dotted request key of a pydantic error location (union-member tags in `loc` dropped)."""
+    path, cur = [], obj
+    for i, p in enumerate(loc):
+        if isinstance(cur, Mapping) and isinstance(p, str) and p in cur:
+            path.append(p)
+            cur = cur[p]
+        elif isinstance(cur, list) and isinstance(p, int) and 0 <= p < len(cur):
+            path.append(str(p))
+            cur = cur[p]
+        elif missing and i == len(loc) - 1:
+            path.append(str(p))
+    return ".".join(path) or None
+
+
+def _first_error(exc: ValidationError, obj: Any) -> InvalidRequestError:
+    err = exc.errors(include_url=False)[0]
+    field = _field_path(obj, tuple(err["loc"]), err["type"] == "missing")
+    where = f"`{field}`: " if field else ""
+    more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
+    return InvalidRequestError(f"{where}{err['msg']}{more}", field=field)
+
+
+def parse_request(obj: Any, *, max_points: int) -> ScanRequest:
+    """Validate a decoded body against :class:`AnalyzeRequest` and decode its points.
+
+    Raises
+    ------
+    InvalidRequestError
+        Not a map, schema violations, bad dtype, shape not (N, k >= 3), length mismatch of
+        ``data``, layer names not unique.
+    PayloadTooLargeError
+        More than `max_points` points (code ``too_many_points``).
+    """
+    if not isinstance(obj, Mapping):
+        raise InvalidRequestError(f"the body must be a map, got {type(obj).__name__}", field=None)
+    if isinstance(obj.get("cloud"), Mapping):   # count before validating (and copying) the payload
+        try:
+            n = point_count(obj["cloud"])
+        except InvalidRequestError:
+            n = 0
+        if n > max_points:
+            raise PayloadTooLargeError(f"the cloud has {n} points, more than the limit of {max_points}",
+                                       field="cloud", code="too_many_points")
+    try:
+        req = AnalyzeRequest.model_validate(obj)
+    except ValidationError as exc:
+        raise _first_error(exc, obj) from exc
+    if req.points is not None:
+        shape = req.points.shape
+        if len(shape) != 2 or shape[1] < 3:
+            raise InvalidRequestError(f"`points.shape` must be [N, k >= 3], got {shape}", field="points.shape")
+        if shape[0] > max_points:
+            raise PayloadTooLargeError(f"`points` has {shape[0]} points, more than the limit of {max_points}",
+                                       field="points", code="too_many_points")
+        points = decode_array({"dtype": req.points.dtype, "shape": shape, "data": req.points.data},
+                              field="points", dtypes=POINT_DTYPES, ndim=2)
+    else:
+        assert req.cloud is not None
+        points = xyz_of(req.cloud.model_dump(), max_points=max_points)
+    if req.layers is not None and len(set(req.layers)) != len(req.layers):
+        raise InvalidRequestError("`layers` has duplicate names", field="layers")
+    direction = None if req.direction is None else float(req.direction)
+    return ScanRequest(points=points, pose=req.pose, sensor_to_base=req.sensor_to_base, direction=direction,
+                       robot=req.robot, params=req.params, grid=req.grid,
+                       layers=None if req.layers is None else tuple(req.layers), stamp=req.stamp,
+                       frame_id=req.frame_id)
+
+
+def check_layers(requested: tuple[str, ...] | None, available: list[str]) -> list[str]:
+    """The layer names to return, in the requested order (default: all, in `available` order).
+
+    Raises
+    ------
+    InvalidRequestError
+        A requested name is not a layer of this robot (``field="layers"``).
+    """
+    if requested is None:
+        return list(available)
+    unknown = [n for n in requested if n not in available]
+    if unknown:
+        raise InvalidRequestError(f"unknown layer(s): {', '.join(map(repr, unknown))}; layers for this robot: "
+                                  f"{', '.join(available)}", field="layers")
+    return list(requested)
+
+
+def build_response(*, version: str, stamp: Any, frame_id: str | None, report: Mapping[str, Any],
+                   grid: Mapping[str, Any] | None, layers: Mapping[str, NDArray[Any]],
+                   timings_ms: Mapping[str, float], binary: bool) -> dict[str, Any]:
+    """The answer map (plain Python, arrays encoded), keys in the contract's order."""
+    return {
+        "version": version,
+        "stamp": plain(stamp),
+        "frame_id": frame_id or "world",
+        "stats": plain(report),
+        "modes": plain(report.get("modes", [])),
+        "recommended_mode": report.get("recommended_mode"),
+        "grid": plain(grid) if grid is not None else None,
+        "layers": {name: encode_array(arr, binary=binary) for name, arr in layers.items()},
+        "timings_ms": {k: round(float(v), 3) for k, v in timings_ms.items() if math.isfinite(float(v))},
+    }
+
+
+def decode_response(obj: Mapping[str, Any]) -> dict[str, Any]:
+    """An answer map with its layers decoded to numpy arrays (read-only views)."""
+    out = dict(obj)
+    out["layers"] = {name: decode_array(a, field=f"layers.{name}") for name, a in (obj.get("layers") or {}).items()}
+    return out
+
+
+def openapi_components() -> dict[str, Any]:
+    """JSON schemas of the contract's models, for ``#/components/schemas``."""
+    from pydantic.json_schema import models_json_schema
+
+    _, top = models_json_schema([(m, "validation") for m in (AnalyzeRequest, AnalyzeResponse, ErrorBody)],
+                                ref_template="#/components/schemas/{model}")
+    return top.get("$defs", {})
+

@@ -1,0 +1,7 @@
+"""The SRE HTTP service: ``service.app:app`` (FastAPI), run with ``sre serve`` or ``python -m service``.
+
+Layout: :mod:`service.app` wires; :mod:`service.settings` (``SRE_*``), :mod:`service.dependencies`,
+:mod:`service.routers` (analyze, health, metrics), :mod:`service.errors` (every error answer),
+:mod:`service.pool` (bounded queue + worker pool), :mod:`service.work` (the job: api decode ->
+sre.analyze -> api encode), :mod:`service.metrics`, :mod:`service.cli`.
+"""

@@ -1,0 +1,94 @@
+"""Every error answer is made here: exception class -> status, code and ``{error: {code, message, field?}}``.
+
+==========================================  ======  =====================================
+exception                                   status  code
+==========================================  ======  =====================================
+``api.errors.APIError`` subclasses          own     own (undecodable, unauthorized, ...)
+``sre.InvalidInputError`` (+ subclasses)    422     ``invalid``, ``field`` from the error
+``fastapi.exceptions.RequestValidationError``  422  ``invalid``
+Starlette ``HTTPException`` (404, 405, ..)  own     not_found, method_not_allowed, http_<n>
+anything else                               500     ``internal`` (logged: a bug to fix)
+==========================================  ======  =====================================
+
+The body is in the request's format (:func:`service.media.error_type`); 401 carries
+``WWW-Authenticate: Bearer``, 429 and 503 ``Retry-After``. Each answer counts in
+``sre_errors_total{code}``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import Response
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from api.errors import APIError, InternalServerError, InvalidRequestError, MethodNotAllowedError, NotFoundError
+from sre.errors import InvalidInputError
+
+from .media import encoded_response, error_type
+
+__all__ = ["install_error_handlers", "error_response", "RETRY_AFTER_S"]
+
+logger = logging.getLogger(__name__)
+
+RETRY_AFTER_S = 1
+"""``Retry-After`` of 429 and 503 answers [s]."""
+
+
+def error_response(request: Request, err: APIError) -> Response:
+    """The answer for an :class:`APIError` (also counts it)."""
+    headers: dict[str, str] = {}
+    if err.status == 401:
+        headers["WWW-Authenticate"] = 'Bearer realm="sre"'
+    if err.status in (429, 503):
+        headers["Retry-After"] = str(RETRY_AFTER_S)
+    metrics = getattr(request.app.state, "metrics", None)
+    if metrics is not None:
+        metrics.errors.labels(err.code).inc()
+    return encoded_response(err.to_body(), error_type(request), status_code=err.status or 500, headers=headers)
+
+
+async def _api_error(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, APIError)
+    if exc.status is None or exc.status == 500:
+        logger.error("%r", exc)
+    elif exc.status == 504:
+        logger.warning("%r", exc)
+    return error_response(request, exc)
+
+
+async def _sre_input_error(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, InvalidInputError)
+    return error_response(request, InvalidRequestError(str(exc), field=exc.field))
+
+
+async def _validation_error(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, RequestValidationError)
+    errors = exc.errors()
+    first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
+    field = ".".join(str(p) for p in first.get("loc", ()) if p != "body") or None
+    return error_response(request, InvalidRequestError(str(first.get("msg")), field=field))
+
+
+async def _http_error(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, StarletteHTTPException)
+    cls = {404: NotFoundError, 405: MethodNotAllowedError}.get(exc.status_code)
+    err = cls(str(exc.detail)) if cls else APIError(str(exc.detail), status=exc.status_code,
+                                                     code=f"http_{exc.status_code}")
+    return error_response(request, err)
+
+
+async def _unexpected(request: Request, exc: Exception) -> Response:
+    logger.exception("unexpected error answering %s %s", request.method, request.url.path, exc_info=exc)
+    return error_response(request, InternalServerError(f"internal error ({type(exc).__name__}); see the server log"))
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """Register the handlers (resolved along each exception's class hierarchy)."""
+    app.add_exception_handler(APIError, _api_error)
+    app.add_exception_handler(InvalidInputError, _sre_input_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(StarletteHTTPException, _http_error)
+    app.add_exception_handler(Exception, _unexpected)

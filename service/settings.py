@@ -1,0 +1,107 @@
+"""Service settings: typed, read once from ``SRE_*`` environment variables, defaults that work.
+
+========================  ========================  ========================================================
+variable                  default                   meaning
+========================  ========================  ========================================================
+``SRE_HOST``              ``127.0.0.1``             address ``sre serve`` binds
+``SRE_PORT``              ``8000``                  port ``sre serve`` binds (0 = any free port)
+``SRE_WORKERS``           CPU count (at most 8)     analyses run at once (worker processes or threads)
+``SRE_EXECUTOR``          ``process``               ``process`` (spawned worker processes) or ``thread``
+``SRE_QUEUE_SIZE``        ``8``                     requests that may wait for a worker; beyond: 429
+``SRE_MAX_BODY_BYTES``    ``67108864`` (64 MiB)     largest request body; beyond: 413 ``body_too_large``
+``SRE_MAX_POINTS``        ``2000000``               largest scan (rows, or height*width of a cloud): 413
+``SRE_MAX_ANSWER_BYTES``  ``134217728`` (128 MiB)   largest layers of one answer (grid x layers asked): 422
+``SRE_REQUEST_TIMEOUT_S`` ``60``                    longest wait for a worker plus the analysis: 504
+``SRE_AUTH_TOKENS``       (empty: auth off)         bearer tokens, comma-separated or a JSON list
+``SRE_CORS_ORIGINS``      (empty: CORS off)         allowed browser origins, comma-separated or a JSON list
+``SRE_LOG_LEVEL``         ``info``                  uvicorn and service log level
+========================  ========================  ========================================================
+
+>>> Settings(workers=2, auth_tokens="a, b").auth_tokens
+['a', 'b']
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, PositiveFloat, PositiveInt, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+__all__ = ["Settings", "DEFAULT_MAX_BODY_BYTES", "DEFAULT_MAX_POINTS", "DEFAULT_MAX_ANSWER_BYTES", "default_workers"]
+
+DEFAULT_MAX_BODY_BYTES = 64 * 1024 * 1024
+"""64 MiB: 2 M points of (x, y, z) float64 fit, with room for JSON's base64 of 1.3 M."""
+DEFAULT_MAX_POINTS = 2_000_000
+"""About 8 sweeps of a 128-beam lidar; an analysis of that many takes tens of seconds."""
+DEFAULT_MAX_ANSWER_BYTES = 128 * 1024 * 1024
+"""128 MiB: every layer of sre's largest grid (10^6 cells) at 16 yaw bins (74 MB), also as JSON."""
+MAX_DEFAULT_WORKERS = 8
+
+
+def default_workers() -> int:
+    """The CPUs this process may use, at most 8 (each worker holds a copy of numpy/open3d)."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, MAX_DEFAULT_WORKERS))
+
+
+def _str_list(value: Any) -> Any:
+    if isinstance(value, str):
+        text = value.strip()
+        if text.startswith("["):
+            return json.loads(text)
+        return [t.strip() for t in text.split(",") if t.strip()]
+    return value
+
+
+class Settings(BaseSettings):
+    """Everything an operator may set; see the module docstring for the environment variables."""
+
+    model_config = SettingsConfigDict(env_prefix="SRE_", frozen=True, extra="forbid")
+
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    workers: PositiveInt = Field(default_factory=default_workers)
+    executor: Literal["process", "thread"] = "process"
+    queue_size: int = Field(8, ge=0)
+    max_body_bytes: PositiveInt = DEFAULT_MAX_BODY_BYTES
+    max_points: PositiveInt = DEFAULT_MAX_POINTS
+    max_answer_bytes: PositiveInt = DEFAULT_MAX_ANSWER_BYTES
+    request_timeout_s: PositiveFloat = 60.0
+    auth_tokens: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"
+
+    @field_validator("auth_tokens", "cors_origins", mode="before")
+    @classmethod
+    def _split(cls, value: Any) -> Any:
+        return _str_list(value)
+
+    @field_validator("auth_tokens")
+    @classmethod
+    def _tokens(cls, value: list[str]) -> list[str]:
+        if any(not t or any(c.isspace() for c in t) for t in value):
+            raise ValueError("auth tokens must be non-empty and contain no whitespace")
+        return value
+
+    @property
+    def auth_enabled(self) -> bool:
+        """True when at least one token is configured."""
+        return bool(self.auth_tokens)
+
+    @property
+    def capacity(self) -> int:
+        """Requests admitted at once: running (``workers``) plus waiting (``queue_size``)."""
+        return self.workers + self.queue_size
+
+    def public(self) -> dict[str, Any]:
+        """The limits a client may know (no tokens), for ``GET /v1/info``."""
+        return {"max_body_bytes": self.max_body_bytes, "max_points": self.max_points,
+                "max_answer_bytes": self.max_answer_bytes, "workers": self.workers,
+                "executor": self.executor, "queue_size": self.queue_size,
+                "request_timeout_s": self.request_timeout_s, "auth": self.auth_enabled}

@@ -1,0 +1,126 @@
+"""The job a worker runs: decode + validate (:mod:`api`) -> :func:`sre.analyze` -> encode (:mod:`api`).
+
+Everything CPU-bound happens here, in a worker process (or thread), so the event loop
+only moves bytes: the body arrives as bytes and leaves as bytes. Jobs are plain picklable
+dataclasses and top-level functions, as a ``spawn`` process pool needs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+import sre
+from api import codec, schema
+from api.errors import InvalidRequestError
+from sre.layers import LAYER_UNITS, GridSpec, layer_names
+from sre.robot import RobotProfile
+
+__all__ = ["Job", "JobResult", "run_job", "warm_up", "WARM_UP_GRID"]
+
+WARM_UP_GRID = {"size": [2.0, 2.0], "resolution": 0.2, "yaw_bins": 4}
+"""A small grid for the warm-up analysis (imports and first-call costs, not a benchmark)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Job:
+    """One ``POST /v1/analyze``: the body as received and how to answer."""
+
+    body: bytes
+    media_type: str        # api.codec.MSGPACK or JSON: how to read the body
+    response_type: str     # how to write the answer
+    max_points: int
+    max_answer_bytes: int
+    queued_ms: float       # time spent waiting for a worker slot [ms]
+
+
+@dataclass(frozen=True, slots=True)
+class JobResult:
+    """The encoded answer plus what the metrics need."""
+
+    body: bytes
+    media_type: str
+    points: int                     # raw points of the scan
+    timings_ms: dict[str, float]    # queue, decode, core stages, encode
+    recommended_mode: str | None
+
+
+def run_job(job: Job) -> JobResult:
+    """Answer one request. Raises :class:`api.errors.APIError` or :class:`sre.InvalidInputError` on bad input."""
+    t0 = time.perf_counter()
+    request = schema.parse_request(codec.loads(job.body, job.media_type), max_points=job.max_points)
+    names = schema.check_layers(request.layers, layer_names(RobotProfile.from_any(request.robot)))
+    spec = GridSpec.from_mapping(request.grid)
+    binary = job.response_type == codec.MSGPACK
+    _check_answer_size(layer_bytes(spec, names), binary, job.max_answer_bytes, request.grid is not None)
+    decode_ms = (time.perf_counter() - t0) * 1e3
+
+    analysis = sre.analyze(request.points, **request.analyze_kwargs())
+    _check_answer_size(sum(analysis.layers[n].nbytes for n in names), binary, job.max_answer_bytes,
+                       request.grid is not None)
+
+    t1 = time.perf_counter()
+    grid = dict(analysis.grid) if analysis.grid is not None else None
+    if grid is not None and request.frame_id:
+        grid["frame"] = request.frame_id
+    timings = {"queue": job.queued_ms, "decode": decode_ms, **analysis.report["timings_ms"]}
+    answer = schema.build_response(
+        version=sre.__version__, stamp=request.stamp, frame_id=request.frame_id, report=analysis.report,
+        grid=grid, layers={n: analysis.layers[n] for n in names}, timings_ms=timings,
+        binary=binary)
+    answer["timings_ms"]["encode"] = round((time.perf_counter() - t1) * 1e3, 3)
+    return JobResult(body=codec.dumps(answer, job.response_type), media_type=job.response_type,
+                     points=int(analysis.counts["raw"]), timings_ms=answer["timings_ms"],
+                     recommended_mode=analysis.recommended_mode)
+
+
+_UINT8_LAYERS = ("known", "mode")   # and every feasible/<mode>; the other layers are float32 (sre.layers)
+
+
+def layer_bytes(spec: GridSpec, names: list[str]) -> int:
+    """Bytes of the named layers on `spec`'s grid (before any base64)."""
+    rows, cols = spec.shape
+    total = 0
+    for name in names:
+        if name.startswith("feasible/"):
+            total += spec.yaw_bins * rows * cols
+        else:
+            total += rows * cols * (1 if name in _UINT8_LAYERS else 4)
+    return total
+
+
+def _check_answer_size(nbytes: int, binary: bool, limit: int, grid_given: bool) -> None:
+    wire = nbytes if binary else (nbytes + 2) // 3 * 4
+    if wire > limit:
+        raise InvalidRequestError(
+            f"the layers asked for take {wire} bytes, more than this server's limit of {limit}; ask for fewer "
+            "`layers`, fewer `grid.yaw_bins`, a smaller `grid.size` or a coarser `grid.resolution`",
+            field="grid" if grid_given else "layers")
+
+
+def warm_up_points() -> np.ndarray:
+    """(N, 3) a level floor 1.7 m below the sensor and a wall 2.5 m ahead, sensor frame [m]."""
+    g = np.arange(-3.0, 3.0, 0.1)
+    fx, fy = np.meshgrid(g + 3.0, g, indexing="xy")
+    floor = np.column_stack([fx.ravel(), fy.ravel(), np.full(fx.size, -1.7)])
+    wy, wz = np.meshgrid(g, np.arange(-1.7, 0.5, 0.1), indexing="xy")
+    wall = np.column_stack([np.full(wy.size, 2.5), wy.ravel(), wz.ravel()])
+    return np.concatenate([floor[floor[:, 0] < 2.5], wall])
+
+
+def warm_up() -> dict[str, Any]:
+    """Run one small analysis (so a worker's imports and caches are ready) and return the defaults."""
+    t0 = time.perf_counter()
+    a = sre.analyze(warm_up_points(), grid=WARM_UP_GRID)
+    robot = sre.default_robot()
+    return {
+        "warm_up_ms": round((time.perf_counter() - t0) * 1e3, 3),
+        "layers": layer_names(robot),
+        "layer_units": dict(LAYER_UNITS),
+        "grid": codec.plain(GridSpec().to_dict()),
+        "robot": robot.to_dict(),
+        "recommended_mode": a.recommended_mode,
+    }

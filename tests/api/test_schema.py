@@ -1,0 +1,105 @@
+"""Request validation and answer building against the contract."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from api import codec, schema
+from api.errors import InvalidRequestError, PayloadTooLargeError
+from api.pointcloud2 import to_pointcloud2
+
+PTS = np.arange(12, dtype="<f4").reshape(4, 3)
+
+
+def _req(**extra):
+    return {"points": codec.encode_array(PTS, binary=True), **extra}
+
+
+def test_parse_points_and_options():
+    req = schema.parse_request(_req(pose={"position": [1, 2, 3], "rpy": [0, 0, 1]}, direction=1, layers=["cost"],
+                                    stamp={"sec": 5, "nanosec": 7}, frame_id="map", params={"voxel_size": 0.05},
+                                    grid={"size": [4, 4]}, robot={"modes": [{"name": "w", "size": [1, 1, 1]}]}),
+                               max_points=10)
+    assert req.points.dtype == np.float32 and np.array_equal(req.points, PTS)
+    kw = req.analyze_kwargs()
+    assert kw["pose"] == {"position": [1, 2, 3], "rpy": [0, 0, 1]} and kw["direction"] == 1.0
+    assert kw["params"] == {"voxel_size": 0.05} and kw["grid"] == {"size": [4, 4]}
+    assert req.layers == ("cost",) and req.stamp == {"sec": 5, "nanosec": 7} and req.frame_id == "map"
+
+
+def test_json_points_are_base64():
+    req = schema.parse_request({"points": codec.encode_array(PTS, binary=False)}, max_points=10)
+    assert np.array_equal(req.points, PTS)
+
+
+def test_cloud_gives_float64_xyz():
+    req = schema.parse_request({"cloud": to_pointcloud2(PTS, intensity=np.ones(4), point_step=24)}, max_points=10)
+    assert req.points.dtype == np.float64 and np.array_equal(req.points, PTS.astype(np.float64))
+
+
+@pytest.mark.parametrize("body, field", [
+    ({}, None),
+    ({"points": codec.encode_array(PTS, binary=True), "cloud": to_pointcloud2(PTS)}, None),
+    (_req(extra=1), "extra"),
+    (_req(direction="north"), "direction"),
+    (_req(layers="cost"), "layers"),
+    (_req(layers=["cost", "cost"]), "layers"),
+    (_req(frame_id=3), "frame_id"),
+    ({"points": codec.encode_array(np.zeros((4, 2), "<f4"), binary=True)}, "points.shape"),
+    ({"points": codec.encode_array(np.zeros((4, 3), "<i4"), binary=True)}, "points.dtype"),
+    ({"points": {"dtype": "<f4", "shape": [4, 3], "data": bytes(47)}}, "points.data"),
+    ({"points": {"dtype": "<f4", "shape": [4.0, 3], "data": bytes(48)}}, "points.shape.0"),
+    ({"points": {"dtype": "<f4", "shape": [4, 3], "data": bytes(48), "x": 1}}, "points.x"),
+    ({"cloud": {k: v for k, v in to_pointcloud2(PTS).items() if k != "width"}}, "cloud.width"),
+    ({"cloud": {**to_pointcloud2(PTS), "fields": [{"name": "x", "offset": 0, "datatype": 11}]}},
+     "cloud.fields.0.datatype"),
+    ("not a map", None),
+])
+def test_schema_violations_are_422(body, field):
+    with pytest.raises(InvalidRequestError) as info:
+        schema.parse_request(body, max_points=10)
+    assert info.value.status == 422 and info.value.field == field
+
+
+@pytest.mark.parametrize("body", [
+    {"points": {"dtype": "<f4", "shape": [11, 3], "data": b""}},           # checked before the data's length
+    {"cloud": {**to_pointcloud2(PTS), "height": 11, "width": 1}},
+])
+def test_too_many_points(body):
+    with pytest.raises(PayloadTooLargeError) as info:
+        schema.parse_request(body, max_points=10)
+    assert info.value.code == "too_many_points"
+
+
+def test_check_layers():
+    available = ["elevation", "cost", "feasible/walk"]
+    assert schema.check_layers(None, available) == available
+    assert schema.check_layers(("cost", "elevation"), available) == ["cost", "elevation"]
+    with pytest.raises(InvalidRequestError, match="'feasible/fly'") as info:
+        schema.check_layers(("feasible/fly",), available)
+    assert info.value.field == "layers"
+
+
+def test_build_and_decode_response():
+    layers = {"cost": np.full((2, 3), 0.25, np.float32), "known": np.ones((2, 3), np.uint8)}
+    report = {"points": {"raw": 4}, "modes": [{"name": "walk", "feasible": True}], "recommended_mode": "walk",
+              "timings_ms": {"total": 1.0}}
+    for binary in (True, False):
+        ans = schema.build_response(version="0.1.0", stamp=1.5, frame_id=None, report=report,
+                                    grid={"frame": "world", "shape": [2, 3]}, layers=layers,
+                                    timings_ms={"decode": 0.12345, "total": 1.0}, binary=binary)
+        assert list(ans) == ["version", "stamp", "frame_id", "stats", "modes", "recommended_mode", "grid", "layers",
+                             "timings_ms"]
+        assert ans["frame_id"] == "world" and ans["modes"] == report["modes"] and ans["timings_ms"]["decode"] == 0.123
+        back = schema.decode_response(ans)
+        assert {k: v.tobytes() for k, v in back["layers"].items()} == {k: v.tobytes() for k, v in layers.items()}
+
+
+def test_openapi_components_describe_the_wire():
+    comps = schema.openapi_components()
+    req = comps["AnalyzeRequest"]["properties"]
+    assert {"points", "cloud", "pose", "sensor_to_base", "direction", "robot", "params", "grid", "layers", "stamp",
+            "frame_id"} == set(req)
+    assert comps["PointsArray"]["properties"]["data"]["format"] == "byte"
+    assert "voxel_size" in str(req["params"])
