@@ -346,14 +346,116 @@ def view_sphere_triangles(directions: NDArray[np.float64]) -> NDArray[np.int64]:
     mean = u.mean(axis=0)
     if np.linalg.norm(mean) > 1e-3:
         candidates.insert(0, -mean / np.linalg.norm(mean))
-    nearest = [float(np.max(u @ c)) for c in candidates]
+    # Dot products as explicit column sums, not `@`: BLAS calls here contend with open3d's threads.
+    dot = lambda v: u[:, 0] * v[0] + u[:, 1] * v[1] + u[:, 2] * v[2]  # noqa: E731
+    nearest = [float(np.max(dot(c))) for c in candidates]
     pole = candidates[int(np.argmin(nearest))]
     helper = np.array([1.0, 0.0, 0.0]) if abs(pole[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(pole, helper)
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(pole, e1)
-    denom = 1.0 - u @ pole
+    denom = 1.0 - dot(pole)
     keep = denom > 1e-12
     idx = np.flatnonzero(keep)
-    plane = np.stack([u[keep] @ e1, u[keep] @ e2], axis=1) / denom[keep, None]
+    plane = np.stack([dot(e1)[keep], dot(e2)[keep]], axis=1) / denom[keep, None]
     return idx[_triangulate(np.ascontiguousarray(plane))]
+
+
+@numba.njit(cache=True)
+def lift_and_filter(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64],
+                    alpha: float, cos_max_incidence: float):
+    """One pass over view-sphere triangles lifted to 3-D: keep, orient and measure (see sre.mesh).
+
+    A triangle is kept when its area is > 0, the radius of its smallest enclosing ball is
+    <= ``alpha`` and ``|cos(normal, line of sight)| >= cos_max_incidence``; kept triangles are
+    wound so that their normal faces ``origin``. Returns (faces, normal, area, centroid, edges)
+    of the kept triangles, as :func:`sre.mesh.face_geometry` defines them.
+    """
+    n = tri.shape[0]
+    keep = np.zeros(n, dtype=np.bool_)
+    flip = np.zeros(n, dtype=np.bool_)
+    four_a2 = 4.0 * alpha * alpha
+    for t in range(n):
+        i0 = tri[t, 0]
+        i1 = tri[t, 1]
+        i2 = tri[t, 2]
+        ax = points[i1, 0] - points[i0, 0]
+        ay = points[i1, 1] - points[i0, 1]
+        az = points[i1, 2] - points[i0, 2]
+        bx = points[i2, 0] - points[i0, 0]
+        by = points[i2, 1] - points[i0, 1]
+        bz = points[i2, 2] - points[i0, 2]
+        cx = points[i2, 0] - points[i1, 0]
+        cy = points[i2, 1] - points[i1, 1]
+        cz = points[i2, 2] - points[i1, 2]
+        l12 = ax * ax + ay * ay + az * az
+        l13 = bx * bx + by * by + bz * bz
+        l23 = cx * cx + cy * cy + cz * cz
+        longest = max(l12, max(l13, l23))
+        if longest > four_a2:
+            continue
+        nx = ay * bz - az * by
+        ny = az * bx - ax * bz
+        nz = ax * by - ay * bx
+        twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if not twice_area > 0.0:
+            continue
+        if 2.0 * longest >= l12 + l13 + l23:  # obtuse or right: the ball on the longest side
+            radius2 = longest / 4.0
+        else:
+            radius2 = l12 * l13 * l23 / (twice_area * twice_area * 4.0)  # (abc / 4A)^2 with 2A = |n|
+        if radius2 > alpha * alpha:
+            continue
+        sx = origin[0] - (points[i0, 0] + points[i1, 0] + points[i2, 0]) / 3.0
+        sy = origin[1] - (points[i0, 1] + points[i1, 1] + points[i2, 1]) / 3.0
+        sz = origin[2] - (points[i0, 2] + points[i1, 2] + points[i2, 2]) / 3.0
+        towards = nx * sx + ny * sy + nz * sz
+        dist = math.sqrt(sx * sx + sy * sy + sz * sz)
+        if abs(towards) < cos_max_incidence * twice_area * max(dist, 1e-12):
+            continue
+        keep[t] = True
+        flip[t] = towards < 0.0
+    m = int(keep.sum())
+    faces = np.empty((m, 3), dtype=np.int64)
+    normal = np.empty((m, 3))
+    area = np.empty(m)
+    centroid = np.empty((m, 3))
+    edges = np.empty((m, 3))
+    k = 0
+    for t in range(n):
+        if not keep[t]:
+            continue
+        i0 = tri[t, 0]
+        if flip[t]:
+            i1 = tri[t, 2]
+            i2 = tri[t, 1]
+        else:
+            i1 = tri[t, 1]
+            i2 = tri[t, 2]
+        faces[k, 0] = i0
+        faces[k, 1] = i1
+        faces[k, 2] = i2
+        ax = points[i1, 0] - points[i0, 0]
+        ay = points[i1, 1] - points[i0, 1]
+        az = points[i1, 2] - points[i0, 2]
+        bx = points[i2, 0] - points[i0, 0]
+        by = points[i2, 1] - points[i0, 1]
+        bz = points[i2, 2] - points[i0, 2]
+        nx = ay * bz - az * by
+        ny = az * bx - ax * bz
+        nz = ax * by - ay * bx
+        twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
+        normal[k, 0] = nx / twice_area
+        normal[k, 1] = ny / twice_area
+        normal[k, 2] = nz / twice_area
+        area[k] = 0.5 * twice_area
+        for q in range(3):
+            centroid[k, q] = (points[i0, q] + points[i1, q] + points[i2, q]) / 3.0
+        edges[k, 0] = math.sqrt(ax * ax + ay * ay + az * az)
+        edges[k, 1] = math.sqrt(bx * bx + by * by + bz * bz)
+        dx = points[i2, 0] - points[i1, 0]
+        dy = points[i2, 1] - points[i1, 1]
+        dz = points[i2, 2] - points[i1, 2]
+        edges[k, 2] = math.sqrt(dx * dx + dy * dy + dz * dz)
+        k += 1
+    return faces, normal, area, centroid, edges

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, QhullError
 
-from ._delaunay import view_sphere_triangles
+from ._delaunay import lift_and_filter, view_sphere_triangles
 
 __all__ = ["Mesh", "view_sphere_mesh", "view_sphere_mesh_geometry", "refine_faces", "face_geometry", "FaceGeometry"]
 
@@ -147,6 +147,13 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
         tri = idx[hull.simplices.astype(np.int64)]
     else:
         raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
+    if implementation == "fast":
+        cos_inc = float(np.cos(np.radians(max_incidence_deg))) if max_incidence_deg < 90.0 else 0.0
+        faces, normal, area, centroid, edges = lift_and_filter(pts, np.ascontiguousarray(tri), o, float(alpha),
+                                                               cos_inc)
+        return Mesh(vertices=pts, faces=faces), FaceGeometry(normal=normal, area=area, centroid=centroid,
+                                                             edges=edges)
+    # Cheap pre-filter: a triangle within an α-ball has no side longer than 2α.
     # Cheap pre-filter: a triangle within an α-ball has no side longer than 2α.
     v = pts[tri]
     longest2 = np.maximum(np.maximum(((v[:, 1] - v[:, 0]) ** 2).sum(1), ((v[:, 2] - v[:, 0]) ** 2).sum(1)),

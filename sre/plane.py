@@ -231,5 +231,5 @@ def _hidden_or_unscanned(centres_h: NDArray[np.float64], points_h: NDArray[np.fl
     hidden = (lengths > 0) & (nearer > 0.5 * lengths)
     # Directions without any return: free inside the scanned field of view, unknown outside.
     R_sh = T_world_sensor[:3, :3].T @ T_world_heading[:3, :3]
-    in_fov = fov.contains(u_cells @ R_sh.T)
+    in_fov = fov.contains(np.einsum("ij,nj->ni", R_sh, u_cells))
     return hidden | ((lengths == 0) & ~in_fov)
