@@ -362,6 +362,64 @@ def view_sphere_triangles(directions: NDArray[np.float64]) -> NDArray[np.int64]:
 
 
 @numba.njit(cache=True)
+def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64], alpha: float,
+          cos_max_incidence: float):
+    n = tri.shape[0]
+    keep = np.zeros(n, dtype=np.bool_)
+    faces = tri.copy()
+    normal = np.empty((n, 3))
+    area = np.empty(n)
+    centroid = np.empty((n, 3))
+    edges = np.empty((n, 3))
+    e = np.empty((3, 3))  # scratch: v2 - v1, v3 - v1, v3 - v2
+    l2 = np.empty(3)
+    for t in range(n):
+        i0 = tri[t, 0]
+        i1 = tri[t, 1]
+        i2 = tri[t, 2]
+        for q in range(3):
+            e[0, q] = points[i1, q] - points[i0, q]
+            e[1, q] = points[i2, q] - points[i0, q]
+            e[2, q] = points[i2, q] - points[i1, q]
+            centroid[t, q] = (points[i0, q] + points[i1, q] + points[i2, q]) / 3.0
+        for k in range(3):
+            l2[k] = e[k, 0] * e[k, 0] + e[k, 1] * e[k, 1] + e[k, 2] * e[k, 2]
+        longest = l2.max()
+        nx = e[0, 1] * e[1, 2] - e[0, 2] * e[1, 1]
+        ny = e[0, 2] * e[1, 0] - e[0, 0] * e[1, 2]
+        nz = e[0, 0] * e[1, 1] - e[0, 1] * e[1, 0]
+        twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if longest > 4.0 * alpha * alpha or not twice_area > 0.0:
+            continue
+        if 2.0 * longest >= l2.sum():  # obtuse or right: the smallest ball sits on the longest side
+            radius2 = longest / 4.0
+        else:
+            radius2 = l2[0] * l2[1] * l2[2] / (4.0 * twice_area * twice_area)  # (abc / 4A)^2, 2A = |n|
+        sx = origin[0] - centroid[t, 0]
+        sy = origin[1] - centroid[t, 1]
+        sz = origin[2] - centroid[t, 2]
+        towards = nx * sx + ny * sy + nz * sz
+        dist = max(math.sqrt(sx * sx + sy * sy + sz * sz), 1e-12)
+        if radius2 > alpha * alpha or abs(towards) < cos_max_incidence * twice_area * dist:
+            continue
+        keep[t] = True
+        sign = 1.0
+        edges[t, 0] = math.sqrt(l2[0])
+        edges[t, 1] = math.sqrt(l2[1])
+        if towards < 0.0:  # wind towards the sensor: swap v2 and v3
+            faces[t, 1] = i2
+            faces[t, 2] = i1
+            sign = -1.0
+            edges[t, 0] = math.sqrt(l2[1])
+            edges[t, 1] = math.sqrt(l2[0])
+        edges[t, 2] = math.sqrt(l2[2])
+        normal[t, 0] = sign * nx / twice_area
+        normal[t, 1] = sign * ny / twice_area
+        normal[t, 2] = sign * nz / twice_area
+        area[t] = 0.5 * twice_area
+    return keep, faces, normal, area, centroid, edges
+
+
 def lift_and_filter(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64],
                     alpha: float, cos_max_incidence: float):
     """One pass over view-sphere triangles lifted to 3-D: keep, orient and measure (see sre.mesh).
@@ -371,91 +429,5 @@ def lift_and_filter(points: NDArray[np.float64], tri: NDArray[np.int64], origin:
     wound so that their normal faces ``origin``. Returns (faces, normal, area, centroid, edges)
     of the kept triangles, as :func:`sre.mesh.face_geometry` defines them.
     """
-    n = tri.shape[0]
-    keep = np.zeros(n, dtype=np.bool_)
-    flip = np.zeros(n, dtype=np.bool_)
-    four_a2 = 4.0 * alpha * alpha
-    for t in range(n):
-        i0 = tri[t, 0]
-        i1 = tri[t, 1]
-        i2 = tri[t, 2]
-        ax = points[i1, 0] - points[i0, 0]
-        ay = points[i1, 1] - points[i0, 1]
-        az = points[i1, 2] - points[i0, 2]
-        bx = points[i2, 0] - points[i0, 0]
-        by = points[i2, 1] - points[i0, 1]
-        bz = points[i2, 2] - points[i0, 2]
-        cx = points[i2, 0] - points[i1, 0]
-        cy = points[i2, 1] - points[i1, 1]
-        cz = points[i2, 2] - points[i1, 2]
-        l12 = ax * ax + ay * ay + az * az
-        l13 = bx * bx + by * by + bz * bz
-        l23 = cx * cx + cy * cy + cz * cz
-        longest = max(l12, max(l13, l23))
-        if longest > four_a2:
-            continue
-        nx = ay * bz - az * by
-        ny = az * bx - ax * bz
-        nz = ax * by - ay * bx
-        twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
-        if not twice_area > 0.0:
-            continue
-        if 2.0 * longest >= l12 + l13 + l23:  # obtuse or right: the ball on the longest side
-            radius2 = longest / 4.0
-        else:
-            radius2 = l12 * l13 * l23 / (twice_area * twice_area * 4.0)  # (abc / 4A)^2 with 2A = |n|
-        if radius2 > alpha * alpha:
-            continue
-        sx = origin[0] - (points[i0, 0] + points[i1, 0] + points[i2, 0]) / 3.0
-        sy = origin[1] - (points[i0, 1] + points[i1, 1] + points[i2, 1]) / 3.0
-        sz = origin[2] - (points[i0, 2] + points[i1, 2] + points[i2, 2]) / 3.0
-        towards = nx * sx + ny * sy + nz * sz
-        dist = math.sqrt(sx * sx + sy * sy + sz * sz)
-        if abs(towards) < cos_max_incidence * twice_area * max(dist, 1e-12):
-            continue
-        keep[t] = True
-        flip[t] = towards < 0.0
-    m = int(keep.sum())
-    faces = np.empty((m, 3), dtype=np.int64)
-    normal = np.empty((m, 3))
-    area = np.empty(m)
-    centroid = np.empty((m, 3))
-    edges = np.empty((m, 3))
-    k = 0
-    for t in range(n):
-        if not keep[t]:
-            continue
-        i0 = tri[t, 0]
-        if flip[t]:
-            i1 = tri[t, 2]
-            i2 = tri[t, 1]
-        else:
-            i1 = tri[t, 1]
-            i2 = tri[t, 2]
-        faces[k, 0] = i0
-        faces[k, 1] = i1
-        faces[k, 2] = i2
-        ax = points[i1, 0] - points[i0, 0]
-        ay = points[i1, 1] - points[i0, 1]
-        az = points[i1, 2] - points[i0, 2]
-        bx = points[i2, 0] - points[i0, 0]
-        by = points[i2, 1] - points[i0, 1]
-        bz = points[i2, 2] - points[i0, 2]
-        nx = ay * bz - az * by
-        ny = az * bx - ax * bz
-        nz = ax * by - ay * bx
-        twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
-        normal[k, 0] = nx / twice_area
-        normal[k, 1] = ny / twice_area
-        normal[k, 2] = nz / twice_area
-        area[k] = 0.5 * twice_area
-        for q in range(3):
-            centroid[k, q] = (points[i0, q] + points[i1, q] + points[i2, q]) / 3.0
-        edges[k, 0] = math.sqrt(ax * ax + ay * ay + az * az)
-        edges[k, 1] = math.sqrt(bx * bx + by * by + bz * bz)
-        dx = points[i2, 0] - points[i1, 0]
-        dy = points[i2, 1] - points[i1, 1]
-        dz = points[i2, 2] - points[i1, 2]
-        edges[k, 2] = math.sqrt(dx * dx + dy * dy + dz * dz)
-        k += 1
-    return faces, normal, area, centroid, edges
+    keep, faces, normal, area, centroid, edges = _lift(points, tri, origin, alpha, cos_max_incidence)
+    return faces[keep], normal[keep], area[keep], centroid[keep], edges[keep]
