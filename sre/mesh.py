@@ -44,7 +44,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, QhullError
 
-from ._delaunay import lift_and_filter, view_sphere_triangles
 
 __all__ = ["Mesh", "view_sphere_mesh", "view_sphere_mesh_geometry", "refine_faces", "face_geometry", "FaceGeometry"]
 
@@ -138,6 +137,8 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     idx = np.flatnonzero(ok)
     u = d[ok] / r[ok, None]
     if implementation == "fast":
+        from ._delaunay import view_sphere_triangles  # numba: imported (and compiled) on first use
+
         tri = idx[view_sphere_triangles(u)]
     elif implementation == "reference":
         try:
@@ -148,6 +149,8 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     else:
         raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
     if implementation == "fast":
+        from ._delaunay import lift_and_filter
+
         cos_inc = float(np.cos(np.radians(max_incidence_deg))) if max_incidence_deg < 90.0 else 0.0
         faces, normal, area, centroid, edges = lift_and_filter(pts, np.ascontiguousarray(tri), o, float(alpha),
                                                                cos_inc)

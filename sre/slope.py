@@ -21,7 +21,6 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from ._neighbourhood import radius_sum
 
 __all__ = ["smooth_normals", "slope_deg"]
 
@@ -48,6 +47,8 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
         return np.array(normals, dtype=np.float64, copy=True)
     weighted = normals * areas[:, None]
     if implementation == "fast":
+        from ._neighbourhood import radius_sum  # numba: imported (and compiled) on first use
+
         acc = radius_sum(centroids, weighted, radius)
     elif implementation == "reference":
         pairs = cKDTree(centroids).query_pairs(radius, output_type="ndarray")
