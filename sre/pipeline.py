@@ -69,7 +69,12 @@ class Analysis:
 
     @property
     def box_points(self) -> NDArray[np.float64]:
-        """(M, 2) projected points (y, z) on the virtual plane [m], heading frame."""
+        """(M, 3) voxel-filtered points inside the virtual box (p_O, SPEC §5) [m], heading frame."""
+        return self.plane.box_points
+
+    @property
+    def projected_points(self) -> NDArray[np.float64]:
+        """(M, 2) their projection (y, z) on the virtual plane (p_proj) [m], heading frame."""
         return self.plane.projected
 
     def mode(self, name: str) -> ModeResult:

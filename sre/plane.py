@@ -136,7 +136,8 @@ class VirtualPlane:
     z_max: float
     cell: float
     box_x: tuple[float, float]          # the box's depth range along H's x [m]
-    projected: NDArray[np.float64]      # (M, 2) (y, z) of the points inside the box
+    box_points: NDArray[np.float64]     # (M, 3) points p_O inside the box, heading frame H [m]
+    projected: NDArray[np.float64]      # (M, 2) (y, z) of the points inside the box (Eq. 8's p_proj)
     state: NDArray[np.uint8]            # (rows, cols): FREE, OCCUPIED or UNKNOWN; row = z, col = y
 
     @property
@@ -186,7 +187,8 @@ def virtual_plane(cloud_world: NDArray[np.float64], T_world_heading: NDArray[np.
     z_min, z_max = sensor_h[2] - h / 2.0, sensor_h[2] + h / 2.0
     inside = ((p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y_min) & (p[:, 1] <= y_max)
               & (p[:, 2] >= z_min) & (p[:, 2] <= z_max))
-    proj = p[inside][:, 1:3].copy()
+    box_points = p[inside]
+    proj = box_points[:, 1:3].copy()
     rows, cols = max(1, math.ceil(round(h / g, 9))), 2 * half_cols + 1
     state = np.zeros((rows, cols), dtype=np.uint8)
     if len(proj):
@@ -199,7 +201,7 @@ def virtual_plane(cloud_world: NDArray[np.float64], T_world_heading: NDArray[np.
         unknown = _hidden_or_unscanned(centres_h, p, sensor_h, T_world_heading, T_world_sensor, params, fov)
         state[empty_m[unknown], empty_n[unknown]] = UNKNOWN
     return VirtualPlane(y_min=y_min, y_max=y_max, z_min=float(z_min), z_max=float(z_max), cell=g,
-                        box_x=(x0, x1), projected=proj, state=state)
+                        box_x=(x0, x1), box_points=box_points, projected=proj, state=state)
 
 
 def _hidden_or_unscanned(centres_h: NDArray[np.float64], points_h: NDArray[np.float64], sensor_h: NDArray[np.float64],

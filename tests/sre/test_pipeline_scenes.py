@@ -239,3 +239,13 @@ def test_report_keys_and_json():
     assert vp["occupied_cells"] + vp["empty_cells"] == vp["rows"] * vp["cols"]
     assert [m["name"] for m in r["modes"]] == ["walk", "crawl"]
     assert {"transform", "voxel", "mesh", "slope", "roughness", "plane", "ellipse", "total"} <= set(r["timings_ms"])
+
+
+def test_box_points_lie_in_the_box_and_project_onto_the_front_face():
+    a = _analyze(scenes.doorway().scan(NODDING, sensor_to_base=HEAD, with_seen_area=False))
+    p, plane = a.box_points, a.plane
+    assert len(p) == len(a.projected_points) > 100
+    assert np.all((p[:, 0] >= plane.box_x[0]) & (p[:, 0] <= plane.box_x[1]))
+    np.testing.assert_array_equal(p[:, 1:], a.projected_points)
+    # The wall's face (x = 2.25 in the world) is inside the box, in the heading frame too (identity base pose).
+    assert np.median(p[:, 0]) == pytest.approx(2.25, abs=0.05)
