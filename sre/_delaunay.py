@@ -85,7 +85,7 @@ def _link(halfedges: NDArray[np.int64], a: int, b: int) -> None:
         halfedges[b] = a
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _legalize(a: int, coords: NDArray[np.float64], triangles: NDArray[np.int64], halfedges: NDArray[np.int64],
               hull_tri: NDArray[np.int64], hull_prev: NDArray[np.int64], hull_start: int,
               stack: NDArray[np.int64]) -> int:
@@ -138,7 +138,7 @@ def _legalize(a: int, coords: NDArray[np.float64], triangles: NDArray[np.int64],
     return ar
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _add_triangle(t: int, i0: int, i1: int, i2: int, a: int, b: int, c: int,
                   triangles: NDArray[np.int64], halfedges: NDArray[np.int64]) -> int:
     triangles[t] = i0
@@ -150,7 +150,7 @@ def _add_triangle(t: int, i0: int, i1: int, i2: int, a: int, b: int, c: int,
     return t
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _triangulate(coords: NDArray[np.float64]) -> NDArray[np.int64]:
     n = coords.shape[0]
     empty = np.empty((0, 3), dtype=np.int64)
@@ -361,7 +361,7 @@ def view_sphere_triangles(directions: NDArray[np.float64]) -> NDArray[np.int64]:
     return idx[_triangulate(np.ascontiguousarray(plane))]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64], alpha: float,
           cos_max_incidence: float):
     n = tri.shape[0]

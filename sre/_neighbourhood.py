@@ -26,7 +26,7 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 _DENSE_TABLE_MAX_CELLS = 16_000_000  # int64 table of at most 128 MB
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, nogil=True)
 def _sum(points: NDArray[np.float64], values: NDArray[np.float64], r2: float, cell_keys: NDArray[np.int64],
          cell_start: NDArray[np.int64], order: NDArray[np.int64], cell_ijk: NDArray[np.int64],
          table: NDArray[np.int64], span: NDArray[np.int64]) -> NDArray[np.float64]:

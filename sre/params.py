@@ -33,6 +33,9 @@ class Params:
     implementation: Literal["fast", "reference"] = _p(
         "fast", "", "-", "'fast': numba Delaunator and cell-bucketed sums; 'reference': qhull and k-d trees "
         "(slower; the same results up to ties between equally valid triangulations).")
+    threads: int = _p(
+        2, "", "-", "Threads for independent stages (the virtual plane and ellipses beside the mesh, the centroid "
+        "mesh beside the normal averaging); 1 = one after the other. Results do not depend on it.")
     # §0 / §1: range filter and voxel filter
     r_min: float = _p(0.1, "m", "§0", "Drop points nearer than this to the sensor origin.")
     r_max: float = _p(100.0, "m", "§0", "Drop points farther than this from the sensor origin.")
@@ -93,6 +96,8 @@ class Params:
             raise InvalidParameterError(f"`r_min` ({self.r_min}) must be < `r_max` ({self.r_max})", field="r_min")
         if self.fov_deg + self.head_tilt_range_deg >= 180.0 and self.h_box is None:
             raise InvalidParameterError("`fov_deg` + `head_tilt_range_deg` must be < 180 for Eq. 8", field="fov_deg")
+        if not (isinstance(self.threads, int) and not isinstance(self.threads, bool) and 1 <= self.threads <= 64):
+            raise InvalidParameterError(f"`threads` must be an integer in 1..64, got {self.threads!r}", field="threads")
         if not (isinstance(self.max_incidence_deg, (int, float)) and 0 < self.max_incidence_deg <= 90):
             raise InvalidParameterError(f"`max_incidence_deg` must be in (0, 90], got {self.max_incidence_deg!r}",
                                         field="max_incidence_deg")

@@ -7,6 +7,7 @@ This module only composes the stages (``transform``, ``voxel``, ``mesh``, ``slop
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Iterator, Mapping
@@ -116,6 +117,24 @@ def _field_of_view(sensor_fov: Any) -> FieldOfView | None:
     return FieldOfView.from_directions(d)
 
 
+class _InlineExecutor:
+    """``submit`` runs the call at once (threads = 1): the same code path without a thread."""
+
+    def __enter__(self) -> "_InlineExecutor":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def submit(self, fn: Any, *args: Any) -> Future:
+        f: Future = Future()
+        try:
+            f.set_result(fn(*args))
+        except BaseException as exc:  # re-raised by .result(), as a thread pool would
+            f.set_exception(exc)
+        return f
+
+
 class _Clock:
     def __init__(self) -> None:
         self.ms: dict[str, float] = {}
@@ -174,6 +193,11 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     with clock.stage("transform"):
         p = Params.from_mapping(params)
         rob = RobotProfile.from_any(robot)
+        spec = None
+        if grid is not False:
+            from .layers import GridSpec
+
+            spec = GridSpec.from_mapping(None if grid is True else grid)
         pts = _as_points(points)
         T_wb = pose_to_matrix(pose, "pose")
         T_bs = pose_to_matrix(sensor_to_base, "sensor_to_base")
@@ -190,28 +214,43 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         origin = T_ws[:3, 3].copy()
     with clock.stage("voxel"):
         vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode)
-    with clock.stage("mesh"):
-        raw_mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha, p.max_incidence_deg,
-                                                  p.implementation)
-        keep = refine_faces(geo, p.max_face_area, p.face_edge_limit, p.refine_rule)
-        mesh = Mesh(vertices=raw_mesh.vertices, faces=raw_mesh.faces[keep])
-        normal_raw, area, centroid = geo.normal[keep], geo.area[keep], geo.centroid[keep]
-    with clock.stage("slope"):
-        normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation)
-        slope = slope_deg(normal)
-    with clock.stage("roughness"):
-        c_raw, c_geo = view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
-                                                 p.implementation)
-        c_keep = refine_faces(c_geo, p.max_face_area, 2.0 * p.centroid_alpha_m if p.max_face_edge is None
-                              else p.max_face_edge, p.refine_rule)
-        c_mesh = Mesh(vertices=centroid, faces=c_raw.faces[c_keep])
-        rough, rough_paper = face_roughness(normal, c_mesh.faces)
-    with clock.stage("plane"):
-        fov = fov_given if fov_given is not None else FieldOfView.from_returns(pts_s)
-        plane = virtual_plane(vox.points, T_wh, T_ws, p, fov)
-    with clock.stage("ellipse"):
-        modes = place_modes(plane, rob, p)
-        recommended = next((m.name for m in modes if m.feasible), None)
+
+    def plane_and_modes() -> tuple[FieldOfView, VirtualPlane, list[ModeResult]]:
+        with clock.stage("plane"):
+            fov = fov_given if fov_given is not None else FieldOfView.from_returns(pts_s)
+            plane = virtual_plane(vox.points, T_wh, T_ws, p, fov)
+        with clock.stage("ellipse"):
+            return fov, plane, place_modes(plane, rob, p)
+
+    def centroid_mesh(centroid: NDArray[np.float64]) -> Mesh:
+        with clock.stage("roughness"):
+            c_raw, c_geo = view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
+                                                     p.implementation)
+            c_edge = 2.0 * p.centroid_alpha_m if p.max_face_edge is None else p.max_face_edge
+            c_keep = refine_faces(c_geo, p.max_face_area, c_edge, p.refine_rule)
+            return Mesh(vertices=centroid, faces=c_raw.faces[c_keep])
+
+    # The virtual plane and the ellipses need only the cloud, the centroid mesh only the face
+    # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
+    # most numpy / scipy work release the GIL). Each stage's time is its own wall time.
+    with (ThreadPoolExecutor(max_workers=p.threads - 1, thread_name_prefix="sre") if p.threads > 1
+          else _InlineExecutor()) as pool:
+        planes = pool.submit(plane_and_modes)
+        with clock.stage("mesh"):
+            raw_mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha, p.max_incidence_deg,
+                                                      p.implementation)
+            keep = refine_faces(geo, p.max_face_area, p.face_edge_limit, p.refine_rule)
+            mesh = Mesh(vertices=raw_mesh.vertices, faces=raw_mesh.faces[keep])
+            normal_raw, area, centroid = geo.normal[keep], geo.area[keep], geo.centroid[keep]
+        c_meshes = pool.submit(centroid_mesh, centroid)
+        with clock.stage("slope"):
+            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation)
+            slope = slope_deg(normal)
+        c_mesh = c_meshes.result()
+        with clock.stage("roughness"):
+            rough, rough_paper = face_roughness(normal, c_mesh.faces)
+        fov, plane, modes = planes.result()
+    recommended = next((m.name for m in modes if m.feasible), None)
     result = Analysis(
         params=p, robot=rob, base_pose=T_wb, sensor_to_base=T_bs, sensor_pose=T_ws, heading=T_wh,
         direction=float(np.arctan2(T_wh[1, 0], T_wh[0, 0])), sensor_origin=origin, counts=counts, voxel=vox,
@@ -219,11 +258,10 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         face_slope_deg=slope, centroid_mesh=c_mesh, centroid_vertex_face=np.arange(len(centroid), dtype=np.int64),
         face_roughness=rough, face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=modes,
         recommended_mode=recommended)
-    if grid is not False:
+    if spec is not None:
         with clock.stage("layers"):
-            from .layers import GridSpec, compute_layers
+            from .layers import compute_layers
 
-            spec = GridSpec.from_mapping(None if grid is True else grid)
             lr = compute_layers(result, rob, spec, (float(T_wb[0, 3]), float(T_wb[1, 3])))
             result.grid, result.layers = lr.grid, lr.layers
     clock.ms["total"] = (time.perf_counter() - t_start) * 1e3

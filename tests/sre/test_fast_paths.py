@@ -89,3 +89,17 @@ def test_radius_sum_equals_kd_tree_pairs():
     area = rng.uniform(0, 1, 5000)
     np.testing.assert_allclose(smooth_normals(p, n, area, r, "fast"), smooth_normals(p, n, area, r, "reference"),
                                atol=1e-12)
+
+
+def test_threads_do_not_change_the_result():
+    scan = scenes.doorway().scan(scenes.SpinningLidar(noise_m=0.01, tilts_deg=(0.0, 20.0, 40.0)),
+                                 sensor_to_base=scenes.pose_matrix((0, 0, 1.7)), with_seen_area=False)
+    runs = [sre.analyze(scan.points, sensor_to_base=scan.sensor_to_base, params={"threads": t},
+                        grid={"size": [6, 6], "resolution": 0.2, "yaw_bins": 8}) for t in (1, 2, 1)]
+    for other in runs[1:]:
+        r0 = {k: v for k, v in runs[0].report.items() if k != "timings_ms"}
+        r1 = {k: v for k, v in other.report.items() if k != "timings_ms"}
+        assert r0 == r1
+        assert runs[0].layers.keys() == other.layers.keys()
+        for name, layer in runs[0].layers.items():
+            assert layer.tobytes() == other.layers[name].tobytes(), name
