@@ -32,3 +32,8 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) build *.egg-info demo-output
+
+# Build the container image and prove it (docker/README.md); root, ~5 min, installs Debian packages.
+.PHONY: container-test
+container-test:
+	bash docker/test

@@ -1,0 +1,199 @@
+"""Client side of ``docker/test``: checks a running SRE server and measures its throughput.
+
+Runs inside the image under test (``docker run --network host sre:test python probe.py ...``),
+so it needs nothing on the host but Docker. Only loopback URLs are accepted, and every
+loop is bounded in count and in time.
+
+    python probe.py analyze --url http://127.0.0.1:8000   # msgpack POST, answer == sre.analyze
+    python probe.py bad     --url http://127.0.0.1:8000   # malformed requests -> 4xx with error codes
+    python probe.py load    --url http://127.0.0.1:8080 --requests 40 --concurrency 4 --max-seconds 90
+
+Each command prints one JSON line and exits 0 when its checks hold, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import json
+import statistics
+import sys
+import threading
+import time
+from typing import Any
+from urllib.parse import urlsplit
+
+import httpx
+import msgpack
+import numpy as np
+
+from api import codec
+from api.example_scan import example_points, example_request
+
+MSGPACK = "application/msgpack"
+SENSOR_TO_BASE = {"position": [0.0, 0.0, 1.7], "rpy": [0.0, 0.0, 0.0]}
+
+
+def loopback_url(url: str) -> str:
+    """`url` if its host is a loopback address (the only kind this tool may send traffic to)."""
+    host = urlsplit(url).hostname or ""
+    ok = host == "localhost"
+    if not ok:
+        try:
+            ok = ipaddress.ip_address(host).is_loopback
+        except ValueError:
+            ok = False
+    if not ok:
+        raise SystemExit(f"refusing non-loopback URL {url!r}")
+    return url.rstrip("/")
+
+
+def post(client: httpx.Client, url: str, body: bytes, content_type: str = MSGPACK) -> httpx.Response:
+    return client.post(f"{url}/v1/analyze", content=body, headers={"Content-Type": content_type})
+
+
+def cmd_analyze(args: argparse.Namespace) -> dict[str, Any]:
+    """POST the example scan as msgpack, all layers back; compare with sre.analyze in this process."""
+    import sre
+
+    body = msgpack.packb(example_request(binary=True))
+    t0 = time.perf_counter()
+    with httpx.Client(timeout=args.timeout) as client:
+        r = post(client, args.url, body)
+    latency = time.perf_counter() - t0
+    out: dict[str, Any] = {"status": r.status_code, "content_type": r.headers.get("content-type"),
+                           "request_bytes": len(body), "answer_bytes": len(r.content),
+                           "latency_s": round(latency, 3)}
+    problems = []
+    if r.status_code != 200 or r.headers.get("content-type") != MSGPACK:
+        problems.append(f"expected 200 {MSGPACK}, got {r.status_code} {r.headers.get('content-type')}: "
+                        f"{r.content[:300]!r}")
+    else:
+        answer = msgpack.unpackb(r.content)
+        local = sre.analyze(example_points(), pose={"position": [0.0, 0.0, 0.0], "orientation": [0, 0, 0, 1.0]},
+                            sensor_to_base=SENSOR_TO_BASE)
+        out.update(recommended_mode=answer.get("recommended_mode"), grid=answer.get("grid"),
+                   layers=len(answer.get("layers", {})), server_version=answer.get("version"),
+                   server_total_ms=answer.get("timings_ms", {}).get("total"))
+        if answer.get("recommended_mode") != local.recommended_mode:
+            problems.append(f"recommended_mode {answer.get('recommended_mode')!r} != {local.recommended_mode!r}")
+        if answer.get("frame_id") != "map" or (answer.get("grid") or {}).get("frame") != "map":
+            problems.append("frame_id / grid.frame not echoed as 'map'")
+        if list(answer.get("layers", {})) != list(local.layers):
+            problems.append(f"layer names differ: {list(answer.get('layers', {}))} vs {list(local.layers)}")
+        else:
+            for name, want in local.layers.items():
+                got = codec.decode_array(answer["layers"][name], field=name)
+                if got.dtype != want.dtype or got.shape != want.shape or got.tobytes() != want.tobytes():
+                    problems.append(f"layer {name} differs from sre.analyze ({got.dtype}{got.shape} vs "
+                                    f"{want.dtype}{want.shape})")
+        cost = codec.decode_array(answer["layers"]["cost"], field="cost") if "cost" in answer.get("layers", {}) \
+            else np.zeros(0)
+        out["cost_known_cells"] = int(np.isfinite(cost).sum())
+        if out["cost_known_cells"] == 0:
+            problems.append("the cost layer has no known cell")
+    out["problems"] = problems
+    return out
+
+
+def cmd_bad(args: argparse.Namespace) -> dict[str, Any]:
+    """Malformed requests get 4xx with the documented codes, and the server stays healthy."""
+    cases = [
+        ("points N x 2", msgpack.packb({"points": codec.encode_array(np.zeros((2, 2), "<f4"), binary=True)}),
+         MSGPACK, 422, "invalid"),
+        ("undecodable msgpack", b"\xc1\xc1 not msgpack", MSGPACK, 400, "undecodable"),
+        ("text/plain body", b"hello", "text/plain", 415, "unsupported_media_type"),
+    ]
+    results, problems = [], []
+    with httpx.Client(timeout=args.timeout) as client:
+        for name, body, ctype, status, code in cases:
+            r = post(client, args.url, body, ctype)
+            try:
+                err = msgpack.unpackb(r.content) if r.headers.get("content-type") == MSGPACK else r.json()
+                got_code = err["error"]["code"]
+            except Exception:  # noqa: BLE001 - reported below
+                got_code = None
+            results.append({"case": name, "status": r.status_code, "code": got_code})
+            if r.status_code != status or got_code != code:
+                problems.append(f"{name}: expected {status} {code}, got {r.status_code} {got_code}")
+        health = client.get(f"{args.url}/v1/health")
+        if health.status_code != 200:
+            problems.append(f"/v1/health answered {health.status_code} after the bad requests")
+    return {"cases": results, "problems": problems}
+
+
+def cmd_load(args: argparse.Namespace) -> dict[str, Any]:
+    """`requests` POSTs (example scan, `cost` layer back) from `concurrency` clients, bounded in time."""
+    body = msgpack.packb(example_request(binary=True, layers=["cost"]))
+    lock = threading.Lock()
+    state: dict[str, Any] = {"next": 0, "deadline": None}
+    latencies: list[float] = []
+    statuses: dict[str, int] = {}
+
+    def take() -> bool:
+        with lock:
+            if state["deadline"] is None:       # the clock starts with the first counted request
+                state["deadline"] = time.monotonic() + args.max_seconds
+            if state["next"] >= args.requests or time.monotonic() > state["deadline"]:
+                return False
+            state["next"] += 1
+            return True
+
+    def worker() -> None:
+        with httpx.Client(timeout=args.timeout) as client:
+            for _ in range(args.warmup):        # per client, not counted: connections, worker caches
+                post(client, args.url, body)
+            barrier.wait()
+            while take():
+                t0 = time.perf_counter()
+                try:
+                    r = post(client, args.url, body)
+                    key = str(r.status_code)
+                except httpx.HTTPError as exc:
+                    key = type(exc).__name__
+                dt = time.perf_counter() - t0
+                with lock:
+                    statuses[key] = statuses.get(key, 0) + 1
+                    if key == "200":
+                        latencies.append(dt)
+
+    barrier = threading.Barrier(args.concurrency + 1)
+    threads = [threading.Thread(target=worker, daemon=True) for _ in range(args.concurrency)]
+    for t in threads:
+        t.start()
+    barrier.wait(timeout=args.max_seconds)
+    t0 = time.perf_counter()
+    for t in threads:
+        t.join(timeout=args.max_seconds + args.timeout)
+    elapsed = time.perf_counter() - t0
+    ok = statuses.get("200", 0)
+    lat = sorted(latencies)
+    out = {"url": args.url, "requests": sum(statuses.values()), "ok": ok, "statuses": statuses,
+           "concurrency": args.concurrency, "elapsed_s": round(elapsed, 3),
+           "throughput_rps": round(ok / elapsed, 3) if elapsed > 0 else 0.0,
+           "p50_s": round(statistics.median(lat), 3) if lat else None,
+           "p95_s": round(lat[min(len(lat) - 1, int(0.95 * len(lat)))], 3) if lat else None}
+    out["problems"] = [] if ok == out["requests"] and ok > 0 else [f"non-200 answers: {statuses}"]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="probe.py", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    for name in ("analyze", "bad", "load"):
+        s = sub.add_parser(name)
+        s.add_argument("--url", required=True, type=loopback_url)
+        s.add_argument("--timeout", type=float, default=60.0, help="per request [s]")
+        if name == "load":
+            s.add_argument("--requests", type=int, default=40)
+            s.add_argument("--concurrency", type=int, default=4)
+            s.add_argument("--warmup", type=int, default=1, help="uncounted requests per client first")
+            s.add_argument("--max-seconds", type=float, default=120.0, help="stop sending after this long")
+    args = p.parse_args(argv)
+    out = {"analyze": cmd_analyze, "bad": cmd_bad, "load": cmd_load}[args.cmd](args)
+    print(json.dumps(out, sort_keys=True))
+    return 1 if out["problems"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
