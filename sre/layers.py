@@ -62,6 +62,12 @@ overhead and sets ``clearance`` to about the gap (less than any body height). Fa
 under 90° also count as support and tilt the cell's mean normal. A wall lower than the gap
 is a step of its height, which a mode may cross when it is within its ``max_step``.
 
+Known limits of one scan: ``clearance`` = +inf means nothing was *seen* overhead, not that
+nothing is there (a camera that misses a table's underside); and a wall thinner than two
+cells seen only from above (its sides hidden) leaves floor and wall top in the same cell,
+so it reads as an overhang with clearance = its height. Both need views the scan lacks;
+planners should treat thin walls seen from above with the ``step``/``clearance`` they get.
+
 Feasibility and cost per mode m
 -------------------------------
 A cell is *admissible* for m when it is known and ``slope_deg <= max_slope_deg``,
