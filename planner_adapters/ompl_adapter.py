@@ -498,7 +498,8 @@ class OmplProblem:
             if m1 != m2:                                     # the switch: the midpoint in both modes
                 ts = [t for t in ts if t < 0.5] + [0.5, 0.5] + [t for t in ts if t > 0.5]
             for q, t in enumerate(ts):
-                pts.append((x1 + t * dx, y1 + t * dy, t1 + t * dyaw))
+                # The segment's end exactly (not x1 + 1.0 * dx): a switch in place repeats it bit for bit.
+                pts.append((x2, y2, t1 + dyaw) if t == 1.0 else (x1 + t * dx, y1 + t * dy, t1 + t * dyaw))
                 modes.append(m1 if t < 0.5 or (t == 0.5 and ts[q + 1] == 0.5) else m2)
         w = np.asarray(pts, dtype=np.float64)
         w[:, 2] = wrap_angle(w[:, 2])
