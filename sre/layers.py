@@ -528,84 +528,177 @@ def _erode(ok: NDArray[np.bool_], kernels: NDArray[np.bool_]) -> NDArray[np.bool
 
 # --------------------------------------------------------------------------- face sampling
 
-@lru_cache(maxsize=64)
-def _subtriangle_centroids(k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Barycentric (u, w) of the centroids of the k*k equal sub-triangles of a triangle."""
-    i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
-    up = (i + j) <= k - 1
-    down = (i + j) <= k - 2
-    u = np.concatenate([(i[up] + 1 / 3) / k, (i[down] + 2 / 3) / k])
-    w = np.concatenate([(j[up] + 1 / 3) / k, (j[down] + 2 / 3) / k])
-    u.flags.writeable = False
-    w.flags.writeable = False
-    return u, w
+def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, band, order, keys, kept, fill,
+                     o_cell, o_x, o_y, o_z, o_top, o_face, o_w):  # pragma: no cover - compiled by numba
+    """Sample faces into grid cells (see :func:`_sample_cells`); compiled lazily by numba.
+
+    Pass 1 (``fill`` False) visits faces in index order, stores each face's subdivision key
+    (0: one sample at its centroid; k >= 1: k*k sub-triangles) in ``keys`` and its number of
+    kept samples in ``kept``, and returns their total. Pass 2 (``fill`` True) visits the faces
+    in ``order`` and writes the kept samples. A sample is kept when it lies in the grid and, if
+    ``z0`` is not empty, within ``band`` of ``z0`` of its cell. ``area`` empty: computed from
+    the vertices.
+    """
+    nf = faces.shape[0]
+    x_lo, x_hi = ox - r, ox + (cols + 1) * r       # a face whose bounding box misses the grid by a
+    y_lo, y_hi = oy - r, oy + (rows + 1) * r       # cell or more keeps no sample (not even by rounding)
+    lim = spacing * spacing * (1.0 + 1e-9)
+    third = 1.0 / 3.0
+    two_thirds = 2.0 / 3.0
+    use_band = z0.shape[0] > 0
+    want_xy = o_x.shape[0] > 0
+    n = 0
+    total = 0
+    for t in range(nf):
+        f = order[t] if fill else t
+        if fill and kept[f] == 0:
+            continue
+        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+        if not fill:
+            bx0, bx1, bx2 = vertices[i0, 0], vertices[i1, 0], vertices[i2, 0]
+            by0, by1, by2 = vertices[i0, 1], vertices[i1, 1], vertices[i2, 1]
+            if (max(max(bx0, bx1), bx2) < x_lo or min(min(bx0, bx1), bx2) > x_hi
+                    or max(max(by0, by1), by2) < y_lo or min(min(by0, by1), by2) > y_hi):
+                keys[f] = 0
+                kept[f] = 0
+                continue
+        ax, ay, az = vertices[i0, 0], vertices[i0, 1], vertices[i0, 2]
+        e0x, e0y, e0z = vertices[i1, 0] - ax, vertices[i1, 1] - ay, vertices[i1, 2] - az
+        e1x, e1y, e1z = vertices[i2, 0] - ax, vertices[i2, 1] - ay, vertices[i2, 2] - az
+        if area.shape[0] > 0:
+            ar = area[f]
+        else:
+            cx = e0y * e1z - e0z * e1y
+            cy = e0z * e1x - e0x * e1z
+            cz = e0x * e1y - e0y * e1x
+            ar = 0.5 * math.sqrt(cx * cx + cy * cy + cz * cz)
+        ar = max(ar, 1e-12)
+        if fill:
+            kk = int(keys[f])
+        else:
+            e2x, e2y, e2z = e1x - e0x, e1y - e0y, e1z - e0z
+            l2 = max(max(e0x * e0x + e0y * e0y + e0z * e0z, e1x * e1x + e1y * e1y + e1z * e1z),
+                     e2x * e2x + e2y * e2y + e2z * e2z)
+            kk = 0
+            if l2 > lim:
+                kk = int(min(np.ceil(math.sqrt(l2) / spacing - 1e-9), float(_MAX_SUBDIVISION)))
+            keys[f] = kk
+        mcx = ax + (e0x + e1x) * third
+        mcy = ay + (e0y + e1y) * third
+        mcz = az + (e0z + e1z) * third
+        zmax = az + max(max(e0z, e1z), 0.0)
+        zmin = az + min(min(e0z, e1z), 0.0)
+        nsub = 1 if kk == 0 else kk * kk
+        fk = float(max(kk, 1))
+        wgt = ar / float(max(kk, 1) * max(kk, 1))
+        rise_up = (zmax - mcz) / fk
+        rise_dn = (mcz - zmin) / fk
+        n = 0
+        ii = 0                                  # sub-triangle (ii, jj): upright ones (ii + jj <= k - 1,
+        jj = 0                                  # ii-major), then the point-reflected (ii + jj <= k - 2)
+        down = False
+        for _s in range(nsub):
+            if kk == 0:
+                px, py, pz, top = mcx, mcy, mcz, zmax
+            else:
+                if down:
+                    u = (ii + two_thirds) / fk
+                    w = (jj + two_thirds) / fk
+                    rise = rise_dn
+                else:
+                    u = (ii + third) / fk
+                    w = (jj + third) / fk
+                    rise = rise_up
+                px = ax + u * e0x + w * e1x
+                py = ay + u * e0y + w * e1y
+                pz = az + u * e0z + w * e1z
+                top = pz + rise
+                jj += 1
+                if jj > kk - 1 - ii - (1 if down else 0):
+                    jj = 0
+                    ii += 1
+                    if not down and ii == kk:
+                        down = True
+                        ii = 0
+            jx = np.floor((px - ox) / r)
+            iy = np.floor((py - oy) / r)
+            if not (iy >= 0 and iy < rows and jx >= 0 and jx < cols):
+                continue
+            cell = int(iy * cols + jx)
+            if use_band and not (abs(pz - z0[cell]) <= band):
+                continue
+            if fill:
+                o_cell[total + n] = cell
+                o_z[total + n] = pz
+                o_face[total + n] = f
+                o_w[total + n] = wgt
+                if want_xy:
+                    o_x[total + n] = px
+                    o_y[total + n] = py
+                    o_top[total + n] = top
+            n += 1
+        if not fill:
+            kept[f] = n
+        total += n
+    return total
+
+
+@lru_cache(maxsize=1)
+def _sampler() -> Any:
+    import numba  # imported (and the kernel compiled, or loaded from numba's cache) on first use
+
+    return numba.njit(cache=True, nogil=True)(_sample_cells_py)
 
 
 @dataclass(frozen=True, slots=True)
 class _Samples:
-    """Points covering a mesh's faces: ``x, y, z`` (S,) [m], the centroid of a sub-triangle;
-    ``top`` (S,) the height of its highest corner [m]; ``face`` (S,) index of the face (None:
-    sample s is face s, one sample per face); ``weight`` (S,) = face area * area fraction [m^2]."""
+    """The kept samples of a mesh's faces, in the order faces are visited (see :func:`_sample_cells`):
+    ``cell`` (S,) flat cell index; ``x, y, z`` (S,) the centroid of a sub-triangle [m]; ``top`` (S,)
+    the height of its highest corner [m]; ``face`` (S,) index of its face; ``weight`` (S,) = face
+    area * area fraction [m^2]. ``x``, ``y`` and ``top`` are empty unless asked for."""
 
+    cell: NDArray[np.int64]
     x: NDArray[np.float64]
     y: NDArray[np.float64]
     z: NDArray[np.float64]
     top: NDArray[np.float64]
-    face: NDArray[np.int64] | None
+    face: NDArray[np.int64]
     weight: NDArray[np.float64]
 
-    def per_face(self, values: NDArray[Any]) -> NDArray[Any]:
-        """``values`` (F, ...) of each sample's face."""
-        return values if self.face is None else np.take(values, self.face, axis=0)
 
+def _sample_cells(vertices: NDArray[np.float64], faces: NDArray[np.int64], spacing: float, origin: Any,
+                  r: float, shape: tuple[int, int], area: NDArray[np.float64] | None = None,
+                  z0: NDArray[np.float64] | None = None, band: float = 0.0, with_xy: bool = True) -> _Samples:
+    """Sample every face at ``spacing`` and keep the samples that fall in the grid.
 
-def _sample_faces(vertices: NDArray[np.float64], faces: NDArray[np.int64], spacing: float,
-                  area: NDArray[np.float64] | None = None, with_top: bool = True) -> _Samples:
-    """Sample every face at ``spacing`` (its centroid when its longest edge is <= spacing).
-
-    ``area`` (F,) [m^2] is computed from the vertices when not given; weights are floored at
-    1e-12 m^2 so that degenerate faces still count. ``with_top=False`` leaves ``top`` = ``z``.
+    A face whose longest edge is <= spacing is one sample at its centroid, with ``top`` its
+    highest corner; a longer one is cut into ``k**2`` equal sub-triangles (``k = ceil(longest /
+    spacing)``, at most ``_MAX_SUBDIVISION``), each a sample at its centroid carrying
+    ``area / k**2``, with ``top`` its own highest corner. Samples come face by face: the
+    one-sample faces in index order, then the subdivided ones by increasing ``k`` (in index
+    order within a ``k``), the sub-triangles of a face upright first. ``area`` (F,) [m^2] is
+    computed from the vertices when not given; weights are floored at 1e-12 m^2 so that
+    degenerate faces still count. With ``z0`` (per cell), only samples within ``band`` of their
+    cell's ``z0`` are kept. ``with_xy=False`` leaves ``x``, ``y`` and ``top`` empty.
     """
-    vt = np.ascontiguousarray(vertices.T)                              # (3, V): np.take on rows is fast
-    ft = np.ascontiguousarray(faces.T)
-    a = np.take(vt, ft[0], axis=1)
-    e0 = np.take(vt, ft[1], axis=1) - a
-    e1 = np.take(vt, ft[2], axis=1) - a
-    if area is None:
-        cx = e0[1] * e1[2] - e0[2] * e1[1]
-        cy = e0[2] * e1[0] - e0[0] * e1[2]
-        cz = e0[0] * e1[1] - e0[1] * e1[0]
-        area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
-    area = np.maximum(area, 1e-12)
-    e2 = e1 - e0
-    longest2 = np.maximum(np.maximum((e0 * e0).sum(0), (e1 * e1).sum(0)), (e2 * e2).sum(0))
-    c = a + (e0 + e1) * (1.0 / 3.0)
-    if with_top:
-        zmax = a[2] + np.maximum(np.maximum(e0[2], e1[2]), 0.0)     # highest and lowest corner
-        zmin = a[2] + np.minimum(np.minimum(e0[2], e1[2]), 0.0)
-    else:
-        zmax = zmin = c[2]
-    big = np.flatnonzero(longest2 > spacing * spacing * (1.0 + 1e-9))
-    if big.size == 0:
-        return _Samples(c[0], c[1], c[2], zmax, None, area)
-    small = np.ones(faces.shape[0], dtype=bool)
-    small[big] = False
-    one = np.flatnonzero(small)
-    parts, tops, idx, weight = [c[:, one]], [zmax[one]], [one], [area[one]]
-    k = np.minimum(np.ceil(np.sqrt(longest2[big]) / spacing - 1e-9), _MAX_SUBDIVISION).astype(np.int64)
-    for kk in np.unique(k):                       # a few distinct subdivision levels, not faces
-        sel = big[k == kk]
-        u, w = _subtriangle_centroids(int(kk))
-        p = (a[:, sel, None] + u[None, None, :] * e0[:, sel, None] + w[None, None, :] * e1[:, sel, None])
-        parts.append(p.reshape(3, -1))
-        # Sub-triangles are the face scaled by 1/k, upright (the first k(k+1)/2) or point-reflected.
-        up = np.arange(u.size) < kk * (kk + 1) // 2
-        rise = np.where(up[None, :], (zmax[sel] - c[2, sel])[:, None], (c[2, sel] - zmin[sel])[:, None]) / kk
-        tops.append((p[2] + rise).reshape(-1))
-        idx.append(np.repeat(sel, u.size))
-        weight.append(np.repeat(area[sel] / (kk * kk), u.size))
-    pts = np.concatenate(parts, axis=1)
-    return _Samples(pts[0], pts[1], pts[2], np.concatenate(tops), np.concatenate(idx), np.concatenate(weight))
+    rows, cols = shape
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    a = np.empty(0) if area is None else np.ascontiguousarray(area, dtype=np.float64)
+    zz = np.empty(0) if z0 is None else np.ascontiguousarray(z0, dtype=np.float64)
+    args = (v, f, a, float(spacing), float(origin[0]), float(origin[1]), float(r), int(rows), int(cols), zz,
+            float(band))
+    kernel = _sampler()
+    keys = np.zeros(f.shape[0], dtype=np.uint16)
+    kept = np.zeros(f.shape[0], dtype=np.int32)                       # samples kept per face
+    e_i, e_f = np.empty(0, dtype=np.int64), np.empty(0)
+    n = kernel(*args, e_i, keys, kept, False, e_i, e_f, e_f, e_f, e_f, e_i, e_f)
+    order = np.argsort(keys, kind="stable")
+    cell, face = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    z, weight = np.empty(n), np.empty(n)
+    x, y, top = (np.empty(n), np.empty(n), np.empty(n)) if with_xy else (e_f, e_f, e_f)
+    kernel(*args, order, keys, kept, True, cell, x, y, z, top, face, weight)
+    return _Samples(cell, x, y, z, top, face, weight)
 
 
 # --------------------------------------------------------------------------- input
@@ -732,12 +825,8 @@ def compute_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
     origin = grid["origin"]
 
     # Support layer from the sampled mesh faces (only samples inside the grid are kept).
-    smp = _sample_faces(s.vertices, s.faces, spec.sample_spacing_m, s.area)
-    cell_all = _flat_cells(smp.x, smp.y, origin, r, (rows, cols))
-    inside = np.flatnonzero(cell_all >= 0)
-    cell, z = cell_all[inside], smp.z[inside]
-    fidx = inside if smp.face is None else smp.face[inside]          # face of each kept sample
-    w = smp.weight[inside]
+    smp = _sample_cells(s.vertices, s.faces, spec.sample_spacing_m, origin, r, (rows, cols), area=s.area)
+    cell, z, fidx, w = smp.cell, smp.z, smp.face, smp.weight          # fidx: face of each kept sample
     slope_s = np.take(s.slope, fidx)
     support = slope_s < SUPPORT_MAX_SLOPE_DEG
     z0 = np.full(ncell, np.inf)
@@ -766,19 +855,16 @@ def compute_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
     roughness = np.full(ncell, np.nan)
     roughness_p = np.full(ncell, np.nan)
     if s.c_faces.shape[0]:
-        cs = _sample_faces(s.c_vertices, s.c_faces, spec.sample_spacing_m, with_top=False)
-        ccell = _flat_cells(cs.x, cs.y, origin, r, (rows, cols))
-        on = np.flatnonzero(ccell >= 0)
-        on = on[np.abs(cs.z[on] - np.take(z0, ccell[on])) <= band]
-        cc, cw = ccell[on], cs.weight[on]
-        g = on if cs.face is None else cs.face[on]
+        cs = _sample_cells(s.c_vertices, s.c_faces, spec.sample_spacing_m, origin, r, (rows, cols),
+                           z0=z0, band=band, with_xy=False)             # only samples within the band of z0
+        cc, cw, g = cs.cell, cs.weight, cs.face
         cwsum = np.bincount(cc, cw, minlength=ncell)
         has = known & (cwsum > 0)
         roughness = wmean(np.take(s.rough, g), cc, cw, cwsum, has)
         roughness_p = wmean(np.take(s.rough_paper, g), cc, cw, cwsum, has)
 
     # Relief of the support layer: twice the weighted std of its heights about its mean plane.
-    xl, yl = smp.x[inside][lay], smp.y[inside][lay]
+    xl, yl = smp.x[lay], smp.y[lay]
     xm, ym = wmean(xl, cl, wl, wsum, known), wmean(yl, cl, wl, wsum, known)
     nz = np.maximum(nsum[2], 0.1 * np.sqrt(nsum[0] ** 2 + nsum[1] ** 2 + nsum[2] ** 2))   # slope <= 84°
     gx = np.divide(nsum[0], nz, out=np.zeros(ncell), where=known)
@@ -800,7 +886,7 @@ def compute_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
         content_cell, content_z, not_support = cell, z, ~support
     above0 = content_z - np.take(z0, content_cell)                    # -inf where the cell is unknown
     # Terrain reaches up to the top corner of a face's sample (a post's side, a riser's edge).
-    top0 = np.concatenate([smp.top[inside], content_z[z.size:]]) - np.take(z0, content_cell)
+    top0 = np.concatenate([smp.top, content_z[z.size:]]) - np.take(z0, content_cell)
     terrain = np.flatnonzero((above0 <= gap) & ((top0 > band) | (not_support & (top0 > 0))))
     rise = np.zeros(ncell)
     np.maximum.at(rise, content_cell[terrain], np.minimum(top0[terrain], gap))

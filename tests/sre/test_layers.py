@@ -493,3 +493,83 @@ def test_empty_mesh_gives_all_unknown():
     res = compute_layers(s, default_robot(), spec(size=(2, 2)), (0.0, 0.0))
     assert not res.layers["known"].any() and np.isnan(res.layers["cost"]).all()
     assert (res.layers["mode"] == UNKNOWN_MODE).all()
+
+
+# --------------------------------------------------------------------------- face sampling kernel
+
+def _reference_samples(vertices, faces, spacing, area=None, with_top=True):
+    """The vectorised numpy sampling that ``sre.layers._sample_cells`` replaced (all samples, in order)."""
+    vt, ft = np.ascontiguousarray(vertices.T), np.ascontiguousarray(faces.T)
+    a = np.take(vt, ft[0], axis=1)
+    e0, e1 = np.take(vt, ft[1], axis=1) - a, np.take(vt, ft[2], axis=1) - a
+    if area is None:
+        cx, cy = e0[1] * e1[2] - e0[2] * e1[1], e0[2] * e1[0] - e0[0] * e1[2]
+        cz = e0[0] * e1[1] - e0[1] * e1[0]
+        area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+    area = np.maximum(area, 1e-12)
+    e2 = e1 - e0
+    longest2 = np.maximum(np.maximum((e0 * e0).sum(0), (e1 * e1).sum(0)), (e2 * e2).sum(0))
+    c = a + (e0 + e1) * (1.0 / 3.0)
+    zmax = a[2] + np.maximum(np.maximum(e0[2], e1[2]), 0.0) if with_top else c[2]
+    zmin = a[2] + np.minimum(np.minimum(e0[2], e1[2]), 0.0) if with_top else c[2]
+    big = longest2 > spacing * spacing * (1.0 + 1e-9)
+    one = np.flatnonzero(~big)
+    parts, tops, idx, weight = [c[:, one]], [zmax[one]], [one], [area[one]]
+    big = np.flatnonzero(big)
+    k = np.minimum(np.ceil(np.sqrt(longest2[big]) / spacing - 1e-9), 256).astype(np.int64)
+    for kk in np.unique(k):
+        sel = big[k == kk]
+        i, j = np.meshgrid(np.arange(kk), np.arange(kk), indexing="ij")
+        up, down = (i + j) <= kk - 1, (i + j) <= kk - 2
+        u = np.concatenate([(i[up] + 1 / 3) / kk, (i[down] + 2 / 3) / kk])
+        w = np.concatenate([(j[up] + 1 / 3) / kk, (j[down] + 2 / 3) / kk])
+        p = a[:, sel, None] + u[None, None, :] * e0[:, sel, None] + w[None, None, :] * e1[:, sel, None]
+        parts.append(p.reshape(3, -1))
+        isup = np.arange(u.size) < kk * (kk + 1) // 2
+        rise = np.where(isup[None, :], (zmax[sel] - c[2, sel])[:, None], (c[2, sel] - zmin[sel])[:, None]) / kk
+        tops.append((p[2] + rise).reshape(-1))
+        idx.append(np.repeat(sel, u.size))
+        weight.append(np.repeat(area[sel] / (kk * kk), u.size))
+    pts = np.concatenate(parts, axis=1)
+    return pts, np.concatenate(tops), np.concatenate(idx), np.concatenate(weight)
+
+
+@pytest.mark.parametrize("spacing", [0.1, 0.025])
+@pytest.mark.parametrize("given_area", [True, False])
+def test_sample_cells_matches_the_numpy_reference_bit_for_bit(spacing, given_area):
+    from sre.layers import _flat_cells, _sample_cells
+
+    rng = np.random.default_rng(7)
+    corners = rng.uniform(-1.5, 1.5, (400, 1, 3)) + rng.normal(0.0, 0.1, (400, 3, 3))   # small faces
+    corners[0] = [[-20.0, 0.0, 0.0], [20.0, 0.3, 0.5], [0.0, -0.4, 1.0]]               # k capped at 256
+    corners[1:4] = rng.uniform(-2.0, 2.0, (3, 3, 3))                                   # a few long ones
+    corners[4:24, 1] = corners[4:24, 0]                                                # degenerate faces
+    v = corners.reshape(-1, 3)
+    f = np.arange(v.shape[0]).reshape(-1, 3)[rng.permutation(corners.shape[0])]
+    area = rng.uniform(0.0, 0.05, f.shape[0]) if given_area else None
+    g = grid_metadata(GridSpec(size_x=2.0, size_y=1.6, resolution=0.1), (0.05, -0.2))
+    shape, origin = tuple(g["shape"]), g["origin"]
+    pts, top, face, weight = _reference_samples(v, f, spacing, area)
+    cell = _flat_cells(pts[0], pts[1], origin, 0.1, shape)
+    keep = cell >= 0
+    got = _sample_cells(v, f, spacing, origin, 0.1, shape, area=area)
+    for name, want in (("cell", cell[keep]), ("x", pts[0][keep]), ("y", pts[1][keep]), ("z", pts[2][keep]),
+                       ("top", top[keep]), ("face", face[keep]), ("weight", weight[keep])):
+        assert getattr(got, name).tobytes() == want.tobytes(), name
+    # Band filter around a per-cell z0, without x, y, top (the centroid-mesh use).
+    z0 = np.where(rng.random(shape[0] * shape[1]) < 0.8, rng.uniform(-0.5, 0.5, shape[0] * shape[1]), np.inf)
+    pts, _, face, weight = _reference_samples(v, f, spacing, area, with_top=False)
+    cell = _flat_cells(pts[0], pts[1], origin, 0.1, shape)
+    on = np.flatnonzero(cell >= 0)
+    on = on[np.abs(pts[2][on] - z0[cell[on]]) <= 0.14]
+    got = _sample_cells(v, f, spacing, origin, 0.1, shape, area=area, z0=z0, band=0.14, with_xy=False)
+    assert got.cell.tobytes() == cell[on].tobytes() and got.face.tobytes() == face[on].tobytes()
+    assert got.z.tobytes() == pts[2][on].tobytes() and got.weight.tobytes() == weight[on].tobytes()
+    assert got.x.size == 0 and got.top.size == 0
+
+
+def test_sample_cells_of_an_empty_mesh():
+    from sre.layers import _sample_cells
+
+    got = _sample_cells(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), 0.1, [0.0, 0.0], 0.1, (4, 4))
+    assert got.cell.size == got.z.size == got.weight.size == got.face.size == 0
