@@ -1,10 +1,13 @@
 """Fixed-radius neighbourhood sums (numba), the fast path of the §3 normal averaging.
 
 ``radius_sum(p, v, r)[i] = sum of v[j] over all j with |p_i - p_j| <= r`` (i itself
-included). Points are bucketed in cubic cells of edge r (sorted once, CSR layout, with a
-dense cell table when the bounding grid is small enough, else a binary search); each cell
-visits its 3 x 3 x 3 neighbours, and the distance test is exact, so the result equals the k-d-tree pair sum of the reference path
-up to floating-point summation order. Cells are processed in parallel (``numba.prange``).
+included). Points are bucketed in cubic cells of edge r and sorted by cell key
+``(i * nj + j) * nk + k``, so the cells of one (i, j) column are consecutive and the
+3 x 3 x 3 neighbourhood of a cell is 9 contiguous runs of the sorted points (found by a
+binary search in each neighbouring column). The distance test is exact, so the result
+equals the k-d-tree pair sum of the reference path up to floating-point summation order.
+Cells are processed in parallel (``numba.prange``); each point's sum is accumulated by one
+thread in a fixed order, so the result does not depend on the thread count.
 """
 
 from __future__ import annotations
@@ -23,74 +26,177 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "omp"
 
 
-_DENSE_TABLE_MAX_CELLS = 16_000_000  # int64 table of at most 128 MB
+#: Largest (i, j) column table of the cell grid (two int64 arrays of this length).
+_MAX_COLUMNS = 16_000_000
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
-def _sum(points: NDArray[np.float64], values: NDArray[np.float64], r2: float, cell_keys: NDArray[np.int64],
-         cell_start: NDArray[np.int64], order: NDArray[np.int64], cell_ijk: NDArray[np.int64],
-         table: NDArray[np.int64], span: NDArray[np.int64]) -> NDArray[np.float64]:
-    n_cells = cell_keys.shape[0]
-    k = values.shape[1]
-    out = np.zeros((points.shape[0], k))
-    for c in numba.prange(n_cells):
-        a0 = cell_start[c]
-        a1 = cell_start[c + 1]
+def _kd_tree_sum(p: NDArray[np.float64], v: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(p).query_pairs(radius, output_type="ndarray")
+    acc = v.copy()
+    if len(pairs):
+        i, j = pairs[:, 0], pairs[:, 1]
+        for axis in range(v.shape[1]):
+            acc[:, axis] += np.bincount(i, weights=v[j, axis], minlength=len(acc))
+            acc[:, axis] += np.bincount(j, weights=v[i, axis], minlength=len(acc))
+    return acc
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _lower_bound_k(cell_k: NDArray[np.int64], lo: int, hi: int, k: int) -> int:
+    """First index in [lo, hi) with cell_k >= k (cell_k ascending there)."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if cell_k[mid] < k:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+# 'reassoc' lets LLVM vectorise the three running sums; the distance test itself is exact.
+@numba.njit(cache=True, parallel=True, nogil=True, fastmath={"reassoc", "contract"})
+def _sum3(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.float64], vx: NDArray[np.float64],
+          vy: NDArray[np.float64], vz: NDArray[np.float64], r2: float, cell_start: NDArray[np.int64],
+          cell_ijk: NDArray[np.int64], col_start: NDArray[np.int64], n_i: int, n_j: int) -> NDArray[np.float64]:
+    out = np.empty((x.shape[0], 3))
+    cell_k = np.ascontiguousarray(cell_ijk[:, 2])
+    for c in numba.prange(cell_ijk.shape[0]):
         ci = cell_ijk[c, 0]
         cj = cell_ijk[c, 1]
         ck = cell_ijk[c, 2]
-        for s in range(27):
-            ni = ci + s // 9 - 1
-            nj = cj + (s // 3) % 3 - 1
-            nk = ck + s % 3 - 1
-            if ni < 0 or nj < 0 or nk < 0 or ni >= span[0] or nj >= span[1] or nk >= span[2]:
-                continue
-            key = (ni * span[1] + nj) * span[2] + nk
-            if table.shape[0] > 0:
-                b = table[key]
-                if b < 0:
+        run_lo = np.empty(9, dtype=np.int64)
+        run_hi = np.empty(9, dtype=np.int64)
+        n_runs = 0
+        for ni in range(max(ci - 1, 0), min(ci + 1, n_i - 1) + 1):
+            for nj in range(max(cj - 1, 0), min(cj + 1, n_j - 1) + 1):
+                col = ni * n_j + nj
+                c0 = col_start[col]
+                c1 = col_start[col + 1]
+                if c1 <= c0:
                     continue
-            else:
-                b = np.searchsorted(cell_keys, key)
-                if b >= n_cells or cell_keys[b] != key:
-                    continue
-            b0 = cell_start[b]
-            b1 = cell_start[b + 1]
-            for ia in range(a0, a1):
-                i = order[ia]
-                px = points[i, 0]
-                py = points[i, 1]
-                pz = points[i, 2]
-                for jb in range(b0, b1):
-                    j = order[jb]
-                    dx = points[j, 0] - px
-                    dy = points[j, 1] - py
-                    dz = points[j, 2] - pz
-                    if dx * dx + dy * dy + dz * dz <= r2:
-                        for q in range(k):
-                            out[i, q] += values[j, q]
+                first = _lower_bound_k(cell_k, c0, c1, ck - 1)
+                last = _lower_bound_k(cell_k, first, c1, ck + 2)
+                if last > first:
+                    run_lo[n_runs] = cell_start[first]
+                    run_hi[n_runs] = cell_start[last]
+                    n_runs += 1
+        for i in range(cell_start[c], cell_start[c + 1]):
+            px = x[i]
+            py = y[i]
+            pz = z[i]
+            sx = 0.0
+            sy = 0.0
+            sz = 0.0
+            for q in range(n_runs):
+                for j in range(run_lo[q], run_hi[q]):
+                    dx = x[j] - px
+                    dy = y[j] - py
+                    dz = z[j] - pz
+                    w = 1.0 if dx * dx + dy * dy + dz * dz <= r2 else 0.0
+                    sx += w * vx[j]
+                    sy += w * vy[j]
+                    sz += w * vz[j]
+            out[i, 0] = sx
+            out[i, 1] = sy
+            out[i, 2] = sz
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _bounds(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-axis min and max of (N, 3) points (N >= 1)."""
+    lo = p[0].copy()
+    hi = p[0].copy()
+    for t in range(1, p.shape[0]):
+        for q in range(3):
+            v = p[t, q]
+            if v < lo[q]:
+                lo[q] = v
+            if v > hi[q]:
+                hi[q] = v
+    return lo, hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _bucket(p: NDArray[np.float64], cell: float):
+    """Sort points by cell key (stable): counting sort by (i, j) column, then by k within a column.
+
+    Returns (order, cell_start, cell_ijk, col_start, n_i, n_j).
+    """
+    n = p.shape[0]
+    lo = _bounds(p)[0]
+    ijk = np.empty((n, 3), dtype=np.int64)
+    span = np.zeros(3, dtype=np.int64)
+    for t in range(n):
+        for q in range(3):
+            v = np.int64(np.floor((p[t, q] - lo[q]) / cell))
+            ijk[t, q] = v
+            if v + 1 > span[q]:
+                span[q] = v + 1
+    n_i, n_j = span[0], span[1]
+    col_count = np.zeros(n_i * n_j + 1, dtype=np.int64)
+    for t in range(n):
+        col_count[ijk[t, 0] * n_j + ijk[t, 1] + 1] += 1
+    point_col_start = np.cumsum(col_count)
+    fill = point_col_start[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for t in range(n):
+        col = ijk[t, 0] * n_j + ijk[t, 1]
+        order[fill[col]] = t
+        fill[col] += 1
+    kk = np.empty(n, dtype=np.int64)
+    for c in range(n_i * n_j):  # stable sort by k inside each column
+        a = point_col_start[c]
+        b = point_col_start[c + 1]
+        if b - a > 1:
+            for t in range(a, b):
+                kk[t] = ijk[order[t], 2]
+            seg = np.argsort(kk[a:b], kind="mergesort")
+            order[a:b] = order[a:b][seg]
+    n_cells = 0
+    for t in range(n):
+        if t == 0 or ijk[order[t], 0] != ijk[order[t - 1], 0] or ijk[order[t], 1] != ijk[order[t - 1], 1] \
+                or ijk[order[t], 2] != ijk[order[t - 1], 2]:
+            n_cells += 1
+    cell_start = np.empty(n_cells + 1, dtype=np.int64)
+    cell_ijk = np.empty((n_cells, 3), dtype=np.int64)
+    col_start = np.zeros(n_i * n_j + 1, dtype=np.int64)  # first cell of each column
+    c = -1
+    for t in range(n):
+        o = order[t]
+        if t == 0 or ijk[o, 0] != cell_ijk[c, 0] or ijk[o, 1] != cell_ijk[c, 1] or ijk[o, 2] != cell_ijk[c, 2]:
+            c += 1
+            cell_start[c] = t
+            for q in range(3):
+                cell_ijk[c, q] = ijk[o, q]
+            col_start[ijk[o, 0] * n_j + ijk[o, 1] + 1] += 1
+    cell_start[n_cells] = n
+    col_start = np.cumsum(col_start)
+    return order, cell_start, cell_ijk, col_start, n_i, n_j
 
 
 def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
     """Sum of ``values`` (N, k) over the points within ``radius`` [m] of each point (N, 3), itself included."""
     p = np.ascontiguousarray(points, dtype=np.float64)
-    v = np.ascontiguousarray(values, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim == 1:
+        return radius_sum(p, v[:, None], radius)[:, 0]
     if len(p) == 0:
         return np.zeros_like(v)
-    cell = radius
-    ijk = np.floor((p - p.min(axis=0)) / cell).astype(np.int64)
-    span = ijk.max(axis=0) + 1
-    keys = (ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]
-    order = np.argsort(keys, kind="stable")
-    sorted_keys = keys[order]
-    cell_keys, first = np.unique(sorted_keys, return_index=True)
-    cell_start = np.append(first, len(p)).astype(np.int64)
-    cell_ijk = ijk[order[first]]
-    n_table = int(span[0]) * int(span[1]) * int(span[2])
-    if n_table <= _DENSE_TABLE_MAX_CELLS:
-        table = np.full(n_table, -1, dtype=np.int64)
-        table[cell_keys] = np.arange(len(cell_keys))
-    else:
-        table = np.empty(0, dtype=np.int64)
-    return _sum(p, v, radius * radius, cell_keys, cell_start, order.astype(np.int64), cell_ijk, table, span)
+    lo, hi = _bounds(p)
+    extent = np.floor((hi - lo) / radius) + 1
+    if extent[0] * extent[1] > _MAX_COLUMNS:  # a sparse cloud kilometres wide: k-d tree pairs instead
+        return _kd_tree_sum(p, v, radius)
+    order, cell_start, cell_ijk, col_start, n_i, n_j = _bucket(p, float(radius))
+    ps = p[order]
+    xyz = [np.ascontiguousarray(ps[:, q]) for q in range(3)]
+    k = v.shape[1]
+    vs = v[order]
+    out = np.empty((len(p), k))
+    for g in range(0, k, 3):  # three value columns per pass
+        cols = [np.ascontiguousarray(vs[:, g + q]) if g + q < k else np.zeros(len(p)) for q in range(3)]
+        part = _sum3(*xyz, *cols, radius * radius, cell_start, cell_ijk, col_start, int(n_i), int(n_j))
+        out[order, g:min(g + 3, k)] = part[:, :min(3, k - g)]
+    return out

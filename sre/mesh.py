@@ -99,7 +99,8 @@ def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], a
 
 
 def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
-                              max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast"
+                              max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast",
+                              refine: tuple[float, float, Literal["strict", "paper"]] | None = None
                               ) -> tuple[Mesh, FaceGeometry]:
     """Single-sheet mesh of points seen from ``origin``, keeping triangles of enclosing radius <= alpha.
 
@@ -117,6 +118,8 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
         'fast': Delaunator on a stereographic projection of the directions
         (:mod:`sre._delaunay`); 'reference': qhull's convex hull of the directions. Both give
         the spherical Delaunay triangulation, so the kept faces are the same.
+    refine : (max_area, max_edge, rule), optional
+        Also apply :func:`refine_faces` (in the same pass on the fast path).
 
     Returns
     -------
@@ -129,18 +132,23 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     o = np.asarray(origin, dtype=np.float64)
     no_face = np.empty((0, 3), dtype=np.int64)
     empty = (Mesh(vertices=pts, faces=no_face), face_geometry(pts, no_face))
-    d = pts - o
-    r = np.linalg.norm(d, axis=1)
-    ok = r > 1e-9
-    if ok.sum() < 4:
-        return empty
-    idx = np.flatnonzero(ok)
-    u = d[ok] / r[ok, None]
     if implementation == "fast":
-        from ._delaunay import view_sphere_triangles  # numba: imported (and compiled) on first use
+        from ._delaunay import unit_directions, view_sphere_triangles  # numba: compiled on first use
 
-        tri = idx[view_sphere_triangles(u)]
+        pts = np.ascontiguousarray(pts)
+        u, idx = unit_directions(pts, o)
+        if len(u) < 4:
+            return empty
+        tri = view_sphere_triangles(u)
+        tri = tri if len(idx) == len(pts) else idx[tri]
     elif implementation == "reference":
+        d = pts - o
+        r = np.linalg.norm(d, axis=1)
+        ok = r > 1e-9
+        if ok.sum() < 4:
+            return empty
+        idx = np.flatnonzero(ok)
+        u = d[ok] / r[ok, None]
         try:
             hull = ConvexHull(u)
         except QhullError:
@@ -152,11 +160,11 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
         from ._delaunay import lift_and_filter
 
         cos_inc = float(np.cos(np.radians(max_incidence_deg))) if max_incidence_deg < 90.0 else 0.0
+        max_area, max_edge, rule = (np.inf, np.inf, None) if refine is None else refine
         faces, normal, area, centroid, edges = lift_and_filter(pts, np.ascontiguousarray(tri), o, float(alpha),
-                                                               cos_inc)
+                                                               cos_inc, max_area, max_edge, rule)
         return Mesh(vertices=pts, faces=faces), FaceGeometry(normal=normal, area=area, centroid=centroid,
                                                              edges=edges)
-    # Cheap pre-filter: a triangle within an α-ball has no side longer than 2α.
     # Cheap pre-filter: a triangle within an α-ball has no side longer than 2α.
     v = pts[tri]
     longest2 = np.maximum(np.maximum(((v[:, 1] - v[:, 0]) ** 2).sum(1), ((v[:, 2] - v[:, 0]) ** 2).sum(1)),
@@ -179,6 +187,11 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     edges = geo.edges[keep]
     edges[flip] = edges[flip][:, [1, 0, 2]]
     kept = FaceGeometry(normal=normal, area=geo.area[keep], centroid=geo.centroid[keep], edges=edges)
+    if refine is not None:
+        ok = refine_faces(kept, *refine)
+        tri = tri[ok]
+        kept = FaceGeometry(normal=kept.normal[ok], area=kept.area[ok], centroid=kept.centroid[ok],
+                            edges=kept.edges[ok])
     return Mesh(vertices=pts, faces=np.ascontiguousarray(tri)), kept
 
 

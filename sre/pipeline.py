@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .ellipse import ModeResult, place_modes
 from .errors import EmptyCloudError, InvalidInputError
-from .mesh import Mesh, refine_faces, view_sphere_mesh_geometry
+from .mesh import Mesh, view_sphere_mesh_geometry
 from .params import Params
 from .plane import FieldOfView, VirtualPlane, virtual_plane
 from .report import build_report
@@ -224,11 +224,9 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
 
     def centroid_mesh(centroid: NDArray[np.float64]) -> Mesh:
         with clock.stage("roughness"):
-            c_raw, c_geo = view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
-                                                     p.implementation)
             c_edge = 2.0 * p.centroid_alpha_m if p.max_face_edge is None else p.max_face_edge
-            c_keep = refine_faces(c_geo, p.max_face_area, c_edge, p.refine_rule)
-            return Mesh(vertices=centroid, faces=c_raw.faces[c_keep])
+            return view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
+                                             p.implementation, (p.max_face_area, c_edge, p.refine_rule))[0]
 
     # The virtual plane and the ellipses need only the cloud, the centroid mesh only the face
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
@@ -237,18 +235,16 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
           else _InlineExecutor()) as pool:
         planes = pool.submit(plane_and_modes)
         with clock.stage("mesh"):
-            raw_mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha, p.max_incidence_deg,
-                                                      p.implementation)
-            keep = refine_faces(geo, p.max_face_area, p.face_edge_limit, p.refine_rule)
-            mesh = Mesh(vertices=raw_mesh.vertices, faces=raw_mesh.faces[keep])
-            normal_raw, area, centroid = geo.normal[keep], geo.area[keep], geo.centroid[keep]
+            mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha, p.max_incidence_deg, p.implementation,
+                                                  (p.max_face_area, p.face_edge_limit, p.refine_rule))
+            normal_raw, area, centroid = geo.normal, geo.area, geo.centroid
         c_meshes = pool.submit(centroid_mesh, centroid)
         with clock.stage("slope"):
             normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation)
             slope = slope_deg(normal)
         c_mesh = c_meshes.result()
         with clock.stage("roughness"):
-            rough, rough_paper = face_roughness(normal, c_mesh.faces)
+            rough, rough_paper = face_roughness(normal, c_mesh.faces, p.implementation)
         fov, plane, modes = planes.result()
     recommended = next((m.name for m in modes if m.feasible), None)
     result = Analysis(

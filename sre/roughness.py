@@ -19,16 +19,30 @@ n1, n2, n3:
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["face_roughness"]
 
 
-def face_roughness(vertex_normals: NDArray[np.float64], faces: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(roughness, roughness_paper) per face, from unit vertex normals (C, 3) and faces (G, 3)."""
+def face_roughness(vertex_normals: NDArray[np.float64], faces: NDArray[np.int64],
+                   implementation: Literal["fast", "reference"] = "fast") -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(roughness, roughness_paper) per face, from unit vertex normals (C, 3) and faces (G, 3).
+
+    ``implementation``: 'fast' is one numba pass (:mod:`sre._face_roughness`), 'reference'
+    the numpy expression below; they agree to rounding (about 1e-16).
+    """
     if len(faces) == 0:
         return np.empty(0), np.empty(0)
+    if implementation == "fast":
+        from ._face_roughness import face_roughness_kernel  # numba: imported (and compiled) on first use
+
+        return face_roughness_kernel(np.ascontiguousarray(vertex_normals, dtype=np.float64),
+                                     np.ascontiguousarray(faces, dtype=np.int64))
+    if implementation != "reference":
+        raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
     n1, n2, n3 = vertex_normals[faces[:, 0]], vertex_normals[faces[:, 1]], vertex_normals[faces[:, 2]]
     dots = np.stack([np.einsum("ij,ij->i", n1, n2), np.einsum("ij,ij->i", n2, n3),
                      np.einsum("ij,ij->i", n3, n1)], axis=1).clip(-1.0, 1.0)

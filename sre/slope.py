@@ -19,7 +19,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 
 __all__ = ["smooth_normals", "slope_deg"]
@@ -51,13 +50,9 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
 
         acc = radius_sum(centroids, weighted, radius)
     elif implementation == "reference":
-        pairs = cKDTree(centroids).query_pairs(radius, output_type="ndarray")
-        acc = weighted.copy()
-        if len(pairs):
-            i, j = pairs[:, 0], pairs[:, 1]
-            for axis in range(3):
-                acc[:, axis] += np.bincount(i, weights=weighted[j, axis], minlength=len(acc))
-                acc[:, axis] += np.bincount(j, weights=weighted[i, axis], minlength=len(acc))
+        from ._neighbourhood import _kd_tree_sum
+
+        acc = _kd_tree_sum(centroids, weighted, radius)
     else:
         raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
     norm = np.linalg.norm(acc, axis=1)

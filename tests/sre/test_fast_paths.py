@@ -103,3 +103,85 @@ def test_threads_do_not_change_the_result():
         assert runs[0].layers.keys() == other.layers.keys()
         for name, layer in runs[0].layers.items():
             assert layer.tobytes() == other.layers[name].tobytes(), name
+
+
+def test_face_roughness_kernel_equals_numpy_reference():
+    from sre.roughness import face_roughness
+
+    rng = np.random.default_rng(9)
+    n = rng.normal(size=(400, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    faces = rng.integers(0, 400, size=(1500, 3))
+    fast, fast_p = face_roughness(n, faces, "fast")
+    ref, ref_p = face_roughness(n, faces, "reference")
+    np.testing.assert_allclose(fast, ref, atol=1e-14)
+    np.testing.assert_allclose(fast_p, ref_p, atol=1e-14)
+    # the module's worked example: n1 = z, n2, n3 tilted by ±36.87° in y-z
+    r, rp = face_roughness(np.array([[0.0, 0.0, 1.0], [0.0, 0.6, 0.8], [0.0, -0.6, 0.8]]), np.array([[0, 1, 2]]))
+    assert (round(float(r[0]), 4), round(float(rp[0]), 4)) == (0.1867, 0.2451)
+
+
+def test_radius_sum_far_apart_points_use_the_kd_tree_fallback(monkeypatch):
+    import sre._neighbourhood as nb
+
+    rng = np.random.default_rng(2)
+    p = np.r_[rng.uniform(0, 1, (300, 3)), rng.uniform(0, 1, (300, 3)) + [5000.0, 0, 0]]
+    v = rng.normal(size=(600, 2))
+    grid = radius_sum(p, v, 0.2)
+    monkeypatch.setattr(nb, "_MAX_COLUMNS", 10)
+    np.testing.assert_allclose(radius_sum(p, v, 0.2), grid, atol=1e-12)
+    assert np.abs(grid - v).max() > 0  # neighbours were summed
+
+
+def _assert_triangulates_hull(pts, tri, exact=True):
+    from scipy.spatial import ConvexHull
+
+    a = pts[tri]
+    e1, e2 = a[:, 1] - a[:, 0], a[:, 2] - a[:, 0]
+    signed = 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    if exact:  # exactly representable input: no flat triangle (rounded input may have true slivers on the hull)
+        assert (np.abs(signed) > 0).all(), "flat triangle"
+    assert np.abs(signed).sum() == pytest.approx(ConvexHull(pts).volume, rel=1e-9)  # covers the hull once
+    assert len(np.unique(tri)) == len(np.unique(pts, axis=0))  # every distinct point is a vertex
+
+
+@pytest.mark.parametrize("case", ["grid", "rotated_grid", "circle", "rings", "collinear_rows"])
+def test_incremental_and_sweep_triangulate_degenerate_point_sets(case):
+    from sre._delaunay import _triangulate, _triangulate_incremental
+
+    rng = np.random.default_rng(3)
+    if case == "grid":
+        pts = np.stack(np.meshgrid(np.arange(13.0), np.arange(7.0)), -1).reshape(-1, 2)
+    elif case == "rotated_grid":
+        g = np.stack(np.meshgrid(np.arange(20.0), np.arange(20.0)), -1).reshape(-1, 2)
+        c, s = np.cos(0.3), np.sin(0.3)
+        pts = g @ np.array([[c, -s], [s, c]])
+    elif case == "circle":  # every point cocircular
+        t = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+        pts = np.stack([np.cos(t), np.sin(t)], 1)
+    elif case == "rings":  # lidar-like: concentric rings of equally spaced directions
+        t = np.linspace(0, 2 * np.pi, 360, endpoint=False)
+        pts = np.concatenate([np.stack([r * np.cos(t), r * np.sin(t)], 1) for r in (1.0, 1.05, 1.1, 1.15)])
+    else:
+        pts = np.concatenate([np.stack([np.linspace(0, 1, 40), np.full(40, y)], 1) for y in (0.0, 0.1, 0.3)])
+    pts = pts[rng.permutation(len(pts))]
+    tri, flips = _triangulate_incremental(np.ascontiguousarray(pts))
+    assert flips >= 0
+    exact = case in ("grid", "collinear_rows")
+    _assert_triangulates_hull(pts, tri, exact)
+    _assert_triangulates_hull(pts, _triangulate(np.ascontiguousarray(pts)), exact)
+    if case == "rings":  # Delaunay: no point strictly inside a triangle's circumcircle (up to rounding)
+        from scipy.spatial import cKDTree
+
+        a = pts[tri]
+        d = 2 * (a[:, 0, 0] * (a[:, 1, 1] - a[:, 2, 1]) + a[:, 1, 0] * (a[:, 2, 1] - a[:, 0, 1])
+                 + a[:, 2, 0] * (a[:, 0, 1] - a[:, 1, 1]))
+        sq = (a ** 2).sum(axis=2)
+        ux = (sq[:, 0] * (a[:, 1, 1] - a[:, 2, 1]) + sq[:, 1] * (a[:, 2, 1] - a[:, 0, 1])
+              + sq[:, 2] * (a[:, 0, 1] - a[:, 1, 1])) / d
+        uy = (sq[:, 0] * (a[:, 2, 0] - a[:, 1, 0]) + sq[:, 1] * (a[:, 0, 0] - a[:, 2, 0])
+              + sq[:, 2] * (a[:, 1, 0] - a[:, 0, 0])) / d
+        centre = np.stack([ux, uy], 1)
+        radius = np.linalg.norm(a[:, 0] - centre, axis=1)
+        nearest = cKDTree(pts).query(centre)[0]
+        assert (nearest >= radius * (1 - 1e-9)).all()
