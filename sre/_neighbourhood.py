@@ -13,12 +13,14 @@ thread in a fixed order, so the result does not depend on the thread count.
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
+from typing import Iterator
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["radius_sum"]
+__all__ = ["radius_sum", "numba_threads"]
 
 if "NUMBA_THREADING_LAYER" not in os.environ:
     # OpenMP (libgomp) is thread-safe for calls from several threads at once, unlike
@@ -177,12 +179,30 @@ def _bucket(p: NDArray[np.float64], cell: float):
     return order, cell_start, cell_ijk, col_start, n_i, n_j
 
 
-def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
-    """Sum of ``values`` (N, k) over the points within ``radius`` [m] of each point (N, 3), itself included."""
+@contextmanager
+def numba_threads(n: int | None) -> Iterator[None]:
+    """Run numba's parallel loops of the calling thread on at most ``n`` threads (thread-local; None: all)."""
+    if n is None:
+        yield
+        return
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+
+
+def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius: float,
+               threads: int | None = None) -> NDArray[np.float64]:
+    """Sum of ``values`` (N, k) over the points within ``radius`` [m] of each point (N, 3), itself included.
+
+    ``threads``: numba threads for the sums (None: all; the result does not depend on it).
+    """
     p = np.ascontiguousarray(points, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
     if v.ndim == 1:
-        return radius_sum(p, v[:, None], radius)[:, 0]
+        return radius_sum(p, v[:, None], radius, threads)[:, 0]
     if len(p) == 0:
         return np.zeros_like(v)
     lo, hi = _bounds(p)
@@ -197,6 +217,7 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
     out = np.empty((len(p), k))
     for g in range(0, k, 3):  # three value columns per pass
         cols = [np.ascontiguousarray(vs[:, g + q]) if g + q < k else np.zeros(len(p)) for q in range(3)]
-        part = _sum3(*xyz, *cols, radius * radius, cell_start, cell_ijk, col_start, int(n_i), int(n_j))
+        with numba_threads(threads):
+            part = _sum3(*xyz, *cols, radius * radius, cell_start, cell_ijk, col_start, int(n_i), int(n_j))
         out[order, g:min(g + 3, k)] = part[:, :min(3, k - g)]
     return out

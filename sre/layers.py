@@ -125,8 +125,8 @@ from .errors import InvalidInputError, InvalidParameterError
 from .robot import Mode, RobotProfile
 
 __all__ = [
-    "LAYER_NAMES_BASE", "LAYER_UNITS", "GridSpec", "LayerResult", "compute_layers", "grid_metadata",
-    "layer_names", "footprint_kernels", "world_to_cell", "cell_to_world", "yaw_bin_centers",
+    "LAYER_NAMES_BASE", "LAYER_UNITS", "GridSpec", "LayerResult", "StagedLayers", "compute_layers", "prepare_layers",
+    "grid_metadata", "layer_names", "footprint_kernels", "world_to_cell", "cell_to_world", "yaw_bin_centers",
     "yaw_to_bin", "UNKNOWN_MODE",
 ]
 
@@ -760,17 +760,20 @@ def _per_face(obj: Any, path: str, n: int, width: int | None = None) -> NDArray[
     return a
 
 
-def _read_surface(surface: Any) -> _Surface:
+def _read_surface(surface: Any, centroid_mesh: bool = True) -> _Surface:
     v = _points(surface, "mesh.vertices")
     f = _faces(surface, "mesh.faces", v.shape[0])
     nf = f.shape[0]
     normal = _per_face(surface, "face_normal", nf, 3)
     slope = _per_face(surface, "face_slope_deg", nf)
     area = _per_face(surface, "face_area_m2", nf)
-    cv = _points(surface, "centroid_mesh.vertices")
-    cf = _faces(surface, "centroid_mesh.faces", cv.shape[0])
-    rough = _per_face(surface, "face_roughness", cf.shape[0])
-    rough_p = _per_face(surface, "face_roughness_paper", cf.shape[0])
+    if centroid_mesh:
+        cv = _points(surface, "centroid_mesh.vertices")
+        cf = _faces(surface, "centroid_mesh.faces", cv.shape[0])
+        rough = _per_face(surface, "face_roughness", cf.shape[0])
+        rough_p = _per_face(surface, "face_roughness_paper", cf.shape[0])
+    else:
+        cv, cf, rough, rough_p = np.empty((0, 3)), np.empty((0, 3), dtype=np.int64), np.empty(0), np.empty(0)
     cloud = _points(surface, "cloud_world")
     for name, arr in (("face_normal", normal), ("face_slope_deg", slope), ("face_area_m2", area)):
         if not np.all(np.isfinite(arr)):
@@ -816,8 +819,87 @@ def compute_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
     """
     spec = GridSpec.from_mapping(spec)
     robot = RobotProfile.from_any(robot)
-    grid = grid_metadata(spec, center_xy, frame)
     s = _read_surface(surface)
+    staged = prepare_layers(s, robot, spec, center_xy, frame)
+    return staged.finish(s.c_vertices, s.c_faces, s.rough, s.rough_paper)
+
+
+@dataclass
+class StagedLayers:
+    """The layers that need only the surface mesh (:func:`prepare_layers`); :meth:`finish` adds roughness.
+
+    ``compute_layers`` is ``prepare_layers(...).finish(...)``; the pipeline runs the first
+    half while the centroid mesh (SPEC §4) is still being built on another thread.
+    """
+
+    spec: GridSpec
+    robot: RobotProfile
+    grid: dict[str, Any]
+    known: NDArray[np.bool_]          # (ncell,)
+    z0: NDArray[np.float64]           # (ncell,) lowest support sample [m], +inf where none
+    base: dict[str, NDArray[Any]]     # every base layer but roughness, (rows, cols)
+
+    def finish(self, c_vertices: NDArray[np.float64], c_faces: NDArray[np.int64], rough: NDArray[np.float64],
+               rough_paper: NDArray[np.float64]) -> LayerResult:
+        """Add the roughness layers from the centroid mesh (C, 3) / (G, 3) and its per-face values (G,)."""
+        spec, robot = self.spec, self.robot
+        rows, cols = spec.shape
+        ncell = rows * cols
+        r, band, known, z0 = spec.resolution, spec.support_band_m, self.known, self.z0
+        origin = self.grid["origin"]
+        wmean = _weighted_cell_mean(ncell)
+        roughness = np.full(ncell, np.nan)
+        roughness_p = np.full(ncell, np.nan)
+        if c_faces.shape[0]:
+            cs = _sample_cells(c_vertices, c_faces, spec.sample_spacing_m, origin, r, (rows, cols),
+                               z0=z0, band=band, with_xy=False)             # only samples within the band of z0
+            cc, cw, g = cs.cell, cs.weight, cs.face
+            cwsum = np.bincount(cc, cw, minlength=ncell)
+            has = known & (cwsum > 0)
+            roughness = wmean(np.take(rough, g), cc, cw, cwsum, has)
+            roughness_p = wmean(np.take(rough_paper, g), cc, cw, cwsum, has)
+        base = dict(self.base)
+        base["roughness"] = roughness.reshape(rows, cols)
+        base["roughness_paper"] = roughness_p.reshape(rows, cols)
+        known2 = known.reshape(rows, cols)
+        per_mode: dict[str, NDArray[Any]] = {}
+        costs = []
+        for m in robot.modes:
+            feasible, cost = _mode_layers(m, base, known2, spec)
+            per_mode[f"feasible/{m.name}"] = feasible.astype(np.uint8)
+            per_mode[f"cost/{m.name}"] = cost.astype(np.float32)
+            costs.append(cost)
+        stack = np.stack(costs)
+        best = np.argmin(np.where(np.isnan(stack), np.inf, stack), axis=0)
+        cost_min = np.take_along_axis(stack, best[None], axis=0)[0]
+        mode_layer = np.where(known2 & (cost_min < 1.0), best, UNKNOWN_MODE).astype(np.uint8)
+
+        layers: dict[str, NDArray[Any]] = {name: base[name].astype(np.float32) for name in base}
+        layers["known"] = known2.astype(np.uint8)
+        layers["cost"] = cost_min.astype(np.float32)
+        layers["mode"] = mode_layer
+        layers = {name: layers[name] for name in LAYER_NAMES_BASE}
+        layers.update(per_mode)
+        return LayerResult(grid=self.grid, layers=layers)
+
+
+def _weighted_cell_mean(ncell: int) -> Any:
+    """``wmean(values, cells, weights, weight_sums, where)``: per-cell weighted mean, NaN elsewhere."""
+    def wmean(values: NDArray[np.float64], c: NDArray[np.int64], wt: NDArray[np.float64],
+              wtot: NDArray[np.float64], where: NDArray[np.bool_]) -> NDArray[np.float64]:
+        out = np.full(ncell, np.nan)
+        np.divide(np.bincount(c, wt * values, minlength=ncell), wtot, out=out, where=where)
+        return out
+    return wmean
+
+
+def prepare_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy: tuple[float, float],
+                   frame: str = "world") -> StagedLayers:
+    """Every layer input but the centroid mesh: ``surface`` as :func:`compute_layers` reads it, or a ``_Surface``."""
+    spec = GridSpec.from_mapping(spec)
+    robot = RobotProfile.from_any(robot)
+    grid = grid_metadata(spec, center_xy, frame)
+    s = surface if isinstance(surface, _Surface) else _read_surface(surface, centroid_mesh=False)
     rows, cols = spec.shape
     ncell = rows * cols
     r = spec.resolution
@@ -836,12 +918,7 @@ def compute_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
     wsum = np.bincount(cl, wl, minlength=ncell)
     known = np.bincount(cl, minlength=ncell) > 0
 
-    def wmean(values: NDArray[np.float64], c: NDArray[np.int64], wt: NDArray[np.float64],
-              wtot: NDArray[np.float64], where: NDArray[np.bool_]) -> NDArray[np.float64]:
-        out = np.full(ncell, np.nan)
-        np.divide(np.bincount(c, wt * values, minlength=ncell), wtot, out=out, where=where)
-        return out
-
+    wmean = _weighted_cell_mean(ncell)
     elevation = wmean(zl, cl, wl, wsum, known)
     nl = np.take(s.normal, fidx[lay], axis=0)
     nsum = [np.bincount(cl, wl * nl[:, d], minlength=ncell) for d in range(3)]
@@ -850,18 +927,6 @@ def compute_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
     slope_max = np.full(ncell, -np.inf)
     np.maximum.at(slope_max, cl, slope_s[lay])
     slope_max[~known] = np.nan
-
-    # Roughness: centroid-mesh faces on the support surface (within the band of z0).
-    roughness = np.full(ncell, np.nan)
-    roughness_p = np.full(ncell, np.nan)
-    if s.c_faces.shape[0]:
-        cs = _sample_cells(s.c_vertices, s.c_faces, spec.sample_spacing_m, origin, r, (rows, cols),
-                           z0=z0, band=band, with_xy=False)             # only samples within the band of z0
-        cc, cw, g = cs.cell, cs.weight, cs.face
-        cwsum = np.bincount(cc, cw, minlength=ncell)
-        has = known & (cwsum > 0)
-        roughness = wmean(np.take(s.rough, g), cc, cw, cwsum, has)
-        roughness_p = wmean(np.take(s.rough_paper, g), cc, cw, cwsum, has)
 
     # Relief of the support layer: twice the weighted std of its heights about its mean plane.
     xl, yl = smp.x[lay], smp.y[lay]
@@ -911,28 +976,9 @@ def compute_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
 
     base = {
         "elevation": elev2, "slope_deg": slope.reshape(rows, cols), "slope_max_deg": slope_max.reshape(rows, cols),
-        "roughness": roughness.reshape(rows, cols), "roughness_paper": roughness_p.reshape(rows, cols),
         "step": step, "clearance": clearance.reshape(rows, cols),
     }
-    per_mode: dict[str, NDArray[Any]] = {}
-    costs = []
-    for m in robot.modes:
-        feasible, cost = _mode_layers(m, base, known2, spec)
-        per_mode[f"feasible/{m.name}"] = feasible.astype(np.uint8)
-        per_mode[f"cost/{m.name}"] = cost.astype(np.float32)
-        costs.append(cost)
-    stack = np.stack(costs)
-    best = np.argmin(np.where(np.isnan(stack), np.inf, stack), axis=0)
-    cost_min = np.take_along_axis(stack, best[None], axis=0)[0]
-    mode_layer = np.where(known2 & (cost_min < 1.0), best, UNKNOWN_MODE).astype(np.uint8)
-
-    layers: dict[str, NDArray[Any]] = {name: base[name].astype(np.float32) for name in base}
-    layers["known"] = known2.astype(np.uint8)
-    layers["cost"] = cost_min.astype(np.float32)
-    layers["mode"] = mode_layer
-    layers = {name: layers[name] for name in LAYER_NAMES_BASE}
-    layers.update(per_mode)
-    return LayerResult(grid=grid, layers=layers)
+    return StagedLayers(spec=spec, robot=robot, grid=grid, known=known, z0=z0, base=base)
 
 
 def _mode_layers(m: Mode, base: Mapping[str, NDArray[np.float64]], known: NDArray[np.bool_],

@@ -10,6 +10,7 @@ import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Any, Iterator, Mapping
 
 import numpy as np
@@ -230,7 +231,9 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
 
     # The virtual plane and the ellipses need only the cloud, the centroid mesh only the face
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
-    # most numpy / scipy work release the GIL). Each stage's time is its own wall time.
+    # most numpy / scipy work release the GIL), and the layers that need no roughness are
+    # rasterised while the centroid mesh is still being built. Each stage's time is its own wall time.
+    staged = None
     with (ThreadPoolExecutor(max_workers=p.threads - 1, thread_name_prefix="sre") if p.threads > 1
           else _InlineExecutor()) as pool:
         planes = pool.submit(plane_and_modes)
@@ -240,8 +243,17 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
             normal_raw, area, centroid = geo.normal, geo.area, geo.centroid
         c_meshes = pool.submit(centroid_mesh, centroid)
         with clock.stage("slope"):
-            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation)
+            # one thread fewer than allowed: the centroid mesh runs on another
+            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation,
+                                    threads=max(1, p.threads - 1))
             slope = slope_deg(normal)
+        if spec is not None:
+            with clock.stage("layers"):
+                from .layers import prepare_layers
+
+                support = SimpleNamespace(mesh=mesh, face_normal=normal, face_slope_deg=slope, face_area_m2=area,
+                                          cloud_world=vox.points)
+                staged = prepare_layers(support, rob, spec, (float(T_wb[0, 3]), float(T_wb[1, 3])))
         c_mesh = c_meshes.result()
         with clock.stage("roughness"):
             rough, rough_paper = face_roughness(normal, c_mesh.faces, p.implementation)
@@ -254,11 +266,9 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         face_slope_deg=slope, centroid_mesh=c_mesh, centroid_vertex_face=np.arange(len(centroid), dtype=np.int64),
         face_roughness=rough, face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=modes,
         recommended_mode=recommended)
-    if spec is not None:
+    if staged is not None:
         with clock.stage("layers"):
-            from .layers import compute_layers
-
-            lr = compute_layers(result, rob, spec, (float(T_wb[0, 3]), float(T_wb[1, 3])))
+            lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper)
             result.grid, result.layers = lr.grid, lr.layers
     clock.ms["total"] = (time.perf_counter() - t_start) * 1e3
     result.timings_ms = clock.ms
