@@ -1,6 +1,6 @@
 """Fast 2-D Delaunay triangulation in numba: incremental insertion in BRIO order, Delaunator as fallback.
 
-The main path (:func:`_triangulate_incremental`) inserts the points one by one in a
+The main path (:func:`_incremental_structure`) inserts the points one by one in a
 *biased randomised insertion order* (Amenta, Choi and Rote 2003: rounds of about doubling
 size, drawn by a fixed hash of the point index, each round along a Hilbert curve), locates
 each point by a visibility walk from the previous one, splits its triangle in three and
@@ -9,18 +9,31 @@ vertex at infinity (as in CGAL): a hull edge's infinite triangle has the open ha
 beyond the edge as its "circumdisk", so points outside the hull need no special case.
 Expected O(n log n) and, unlike a radial sweep, insensitive to the input's structure: on
 lidar rings (circles of equally spaced directions) it does 3 flips per point where
-Delaunator's sweep does about 15 (measured: 0.45 against 0.76 µs per point on a VLP-16
-sweep). The order is deterministic, so results are reproducible.
+Delaunator's sweep does about 15 (measured on a VLP-16 sweep: 0.45 against 0.76 µs per
+point). The order is fixed, so results are reproducible.
+
+Two threads (:func:`_triangulate_split`, for ``threads >= 2`` and at least
+:data:`SPLIT_MIN_POINTS` points): the points are split at the median x into A and B, and
+DT(A) and DT(B) are built at once. A triangle of DT(A) whose circumdisk lies strictly left
+of the split line ("safe") has no point of B inside it, so it belongs to DT(A ∪ B); so do
+the safe triangles of DT(B). The others, and the hull vertices of A and B, give a small
+set S (a strip along the line, plus concave borders); every missing triangle has its
+vertices in S and is a triangle of DT(S), and the boundary of the safe region U is made of
+DT(S) edges, so the missing triangles are exactly the DT(S) triangles outside U (tested by
+locating a centroid in DT(A) or DT(B)). An Euler count checks the result; any failure
+falls back to one thread. The triangles are the same as with one thread in general
+position (tested); at exact ties (four cocircular points: lidar rings, pixel grids) an
+equally valid diagonal may be chosen.
 
 Delaunator's sweep-hull algorithm (a port of mapbox/Delaunator, V. Agafonkin, ISC licence,
 https://github.com/mapbox/delaunator; :func:`_triangulate`) is kept as the fallback for the
 (never observed) case where a walk or the flips exceed their budget.
 
-For points in general position the Delaunay triangulation is unique, so both equal
-``scipy.spatial.Delaunay``'s (tests compare them); at exact ties (four cocircular points:
-lidar rings, pixel grids) they may pick different, equally valid diagonals. Predicates are
-plain floating point; inputs here are viewing directions of noisy voxel centroids, far
-from the degenerate configurations that would need exact arithmetic.
+For points in general position the Delaunay triangulation is unique, so all paths equal
+``scipy.spatial.Delaunay``'s (tests compare them); at exact ties they may pick different,
+equally valid diagonals. Predicates are plain floating point; inputs here are viewing
+directions of noisy voxel centroids, far from the degenerate configurations that would
+need exact arithmetic.
 
 :func:`delaunay_2d` is the entry point; it compiles on first use (a few seconds, then cached
 on disk by numba when the package directory is writable).
@@ -29,6 +42,8 @@ on disk by numba when the package directory is writable).
 from __future__ import annotations
 
 import math
+import threading
+from typing import Any
 
 import numba
 import numpy as np
@@ -351,7 +366,7 @@ def _incircle(ax, ay, bx, by, cx, cy, dx, dy):
     return ad * (bdx * cdy - cdx * bdy) - bd * (adx * cdy - cdx * ady) + cd * (adx * bdy - bdx * ady)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def _in_disk(c, a, b, t, d, inf):
     """Is point d strictly inside the circumdisk of the CCW triangle (a, b, t) across its edge a -> b?
 
@@ -360,20 +375,22 @@ def _in_disk(c, a, b, t, d, inf):
     the disk of a flat triangle whose t lies strictly inside the edge a -> b (a point
     inserted on a hull edge then becomes a hull vertex).
     """
-    if d == inf:
-        if a == inf or b == inf or t == inf:
-            return False
+    if a != inf and b != inf and t != inf:
+        if d != inf:
+            return _incircle(c[a, 0], c[a, 1], c[b, 0], c[b, 1], c[t, 0], c[t, 1], c[d, 0], c[d, 1]) > 0.0
         return (_ccw(c[a, 0], c[a, 1], c[b, 0], c[b, 1], c[t, 0], c[t, 1]) == 0.0
                 and (c[t, 0] - c[a, 0]) * (c[t, 0] - c[b, 0]) + (c[t, 1] - c[a, 1]) * (c[t, 1] - c[b, 1]) < 0.0)
-    if t == inf:
-        x = a; y = b
+    if d == inf:
+        return False
+    if t == inf:  # infinite triangle (x, y, inf): the exterior of hull edge x -> y is on its left
+        x = a
+        y = b
     elif a == inf:
-        x = b; y = t
-    elif b == inf:
-        x = t; y = a
+        x = b
+        y = t
     else:
-        return _incircle(c[a, 0], c[a, 1], c[b, 0], c[b, 1], c[t, 0], c[t, 1], c[d, 0], c[d, 1]) > 0.0
-    # infinite triangle (x, y, inf): exterior of hull edge x->y on its left
+        x = t
+        y = a
     o = _ccw(c[x, 0], c[x, 1], c[y, 0], c[y, 1], c[d, 0], c[d, 1])
     if o > 0.0:
         return True
@@ -454,22 +471,78 @@ def _brio_order(c):
     return order
 
 
-@numba.njit(cache=True, nogil=True)
-def _triangulate_incremental(c):
-    """Delaunay triangles (T, 3) of (N, 2) points by incremental insertion; (triangles, flips).
+@numba.njit(cache=True, nogil=True, inline="always")
+def _is_infinite(tri: NDArray[np.int64], t: int, inf: int) -> bool:
+    return tri[3 * t] == inf or tri[3 * t + 1] == inf or tri[3 * t + 2] == inf
 
-    flips < 0 reports a failure (a walk or the flips did not terminate within their budget:
-    only possible on near-degenerate input with plain floating-point predicates).
+
+@numba.njit(cache=True, nogil=True)
+def _locate(c: NDArray[np.float64], tri: NDArray[np.int64], he: NDArray[np.int64], inf: int, px: float, py: float,
+            t: int, max_steps: int) -> int:
+    """Triangle holding (px, py) by a visibility walk from triangle ``t``; -1 if the walk exceeds ``max_steps``.
+
+    An infinite triangle is returned when the point lies strictly beyond its hull edge (or
+    inside that edge): the point is outside the convex hull.
+    """
+    steps = 0
+    prev_t = -1
+    while True:
+        steps += 1
+        if steps > max_steps:
+            return -1
+        b0 = 3 * t
+        if _is_infinite(tri, t, inf):
+            e = b0
+            for r in range(3):  # its real edge x -> y
+                e = b0 + r
+                if tri[e] != inf and tri[b0 + (r + 1) % 3] != inf:
+                    break
+            x = tri[e]
+            y = tri[e - e % 3 + (e + 1) % 3]
+            o = _ccw(c[x, 0], c[x, 1], c[y, 0], c[y, 1], px, py)
+            if o > 0.0 or (o == 0.0 and (px - c[x, 0]) * (px - c[y, 0]) + (py - c[x, 1]) * (py - c[y, 1]) < 0.0):
+                return t
+            prev_t = t
+            t = he[e] // 3
+            continue
+        moved = False
+        off = steps % 3
+        for r in range(3):
+            e = b0 + (r + off) % 3
+            u = tri[e]
+            v = tri[b0 + (r + off + 1) % 3]
+            if _ccw(c[u, 0], c[u, 1], c[v, 0], c[v, 1], px, py) < 0.0:
+                nxt = he[e] // 3
+                if nxt == prev_t and r < 2:
+                    continue  # prefer another exit than the way we came
+                prev_t = t
+                t = nxt
+                moved = True
+                break
+        if not moved:
+            return t
+
+
+@numba.njit(cache=True, nogil=True)
+def _incremental_structure(c: NDArray[np.float64]):
+    """Delaunay triangulation of (N, 2) points closed by the infinite vertex N.
+
+    Returns (tri, he, nt, status): halfedge arrays (triangle t = slots 3t..3t+2, counter-
+    clockwise; ``he`` = twin slot), the triangle count, and the number of flips (>= 0), or
+    0 with nt = 0 when all points are collinear, or < 0 when a walk or the flips exceeded
+    their budget (only possible on near-degenerate input with floating-point predicates).
     """
     n = c.shape[0]
     inf = n
-    empty = np.empty((0, 3), dtype=np.int64)
+    tri = np.empty(0, dtype=np.int64)
+    he = np.empty(0, dtype=np.int64)
     if n < 3:
-        return empty, 0
+        return tri, he, 0, 0
     order = _brio_order(c)
     # seed: first point, first distinct, first not collinear
     p0 = order[0]
-    p1 = -1; p2 = -1
+    p1 = -1
+    p2 = -1
     for q in range(1, n):
         i = order[q]
         if p1 < 0:
@@ -479,18 +552,22 @@ def _triangulate_incremental(c):
             p2 = i
             break
     if p2 < 0:
-        return empty, 0
+        return tri, he, 0, 0
     if _ccw(c[p0, 0], c[p0, 1], c[p1, 0], c[p1, 1], c[p2, 0], c[p2, 1]) < 0.0:
         p1, p2 = p2, p1
     cap = 2 * n + 8
     tri = np.empty(3 * cap, dtype=np.int64)
     he = np.full(3 * cap, -1, dtype=np.int64)
-    tri[0] = p0; tri[1] = p1; tri[2] = p2
-    tri[3] = p1; tri[4] = p0; tri[5] = inf
-    tri[6] = p2; tri[7] = p1; tri[8] = inf
-    tri[9] = p0; tri[10] = p2; tri[11] = inf
-    _link(he, 0, 3); _link(he, 1, 6); _link(he, 2, 9)
-    _link(he, 4, 11); _link(he, 7, 5); _link(he, 10, 8)
+    tri[0] = p0; tri[1] = p1; tri[2] = p2  # noqa: E702
+    tri[3] = p1; tri[4] = p0; tri[5] = inf  # noqa: E702
+    tri[6] = p2; tri[7] = p1; tri[8] = inf  # noqa: E702
+    tri[9] = p0; tri[10] = p2; tri[11] = inf  # noqa: E702
+    _link(he, 0, 3)
+    _link(he, 1, 6)
+    _link(he, 2, 9)
+    _link(he, 4, 11)
+    _link(he, 7, 5)
+    _link(he, 10, 8)
     nt = 4
     stack = np.empty(1024, dtype=np.int64)
     last = 0
@@ -500,67 +577,42 @@ def _triangulate_incremental(c):
         p = order[q]
         if p == p0 or p == p1 or p == p2:
             continue
-        px = c[p, 0]; py = c[p, 1]
-        # --- locate: visibility walk
-        t = last
-        steps = 0
-        prev_t = -1
-        while True:
-            steps += 1
-            if steps > max_steps:
-                return empty, -1
-            b0 = 3 * t
-            if tri[b0] == inf or tri[b0 + 1] == inf or tri[b0 + 2] == inf:
-                # real edge of the infinite triangle
-                for r in range(3):
-                    e = b0 + r
-                    en = b0 + (r + 1) % 3
-                    if tri[e] != inf and tri[en] != inf:
-                        break
-                x = tri[e]; y = tri[en]
-                o = _ccw(c[x, 0], c[x, 1], c[y, 0], c[y, 1], px, py)
-                if o > 0.0 or (o == 0.0 and (px - c[x, 0]) * (px - c[y, 0]) + (py - c[x, 1]) * (py - c[y, 1]) < 0.0):
-                    break
-                prev_t = t
-                t = he[e] // 3
-                continue
-            moved = False
-            off = steps % 3
-            for r in range(3):
-                e = b0 + (r + off) % 3
-                en = b0 + (r + off + 1) % 3
-                u = tri[e]; v = tri[en]
-                if _ccw(c[u, 0], c[u, 1], c[v, 0], c[v, 1], px, py) < 0.0:
-                    nxt = he[e] // 3
-                    if nxt == prev_t and r < 2:
-                        continue  # prefer another exit edge than the way we came
-                    prev_t = t
-                    t = nxt
-                    moved = True
-                    break
-            if not moved:
-                break
+        px = c[p, 0]
+        py = c[p, 1]
+        t = _locate(c, tri, he, inf, px, py, last, max_steps)
+        if t < 0:
+            return tri, he, nt, -1
         b0 = 3 * t
-        a = tri[b0]; b = tri[b0 + 1]; d_ = tri[b0 + 2]
+        a = tri[b0]
+        b = tri[b0 + 1]
+        d_ = tri[b0 + 2]
         dup = False
         for v in (a, b, d_):
             if v != inf and abs(c[v, 0] - px) <= _EPSILON and abs(c[v, 1] - py) <= _EPSILON:
                 dup = True
         if dup:
             continue
-        # --- split t = (a, b, d_) into (a, b, p), (b, d_, p), (d_, a, p)
-        t1 = nt; t2 = nt + 1; nt += 2
-        h0 = he[b0]; h1 = he[b0 + 1]; h2 = he[b0 + 2]
+        # split t = (a, b, d_) into (a, b, p), (b, d_, p), (d_, a, p)
+        t1 = nt
+        t2 = nt + 1
+        nt += 2
+        h0 = he[b0]
+        h1 = he[b0 + 1]
+        h2 = he[b0 + 2]
         tri[b0 + 2] = p
-        tri[3 * t1] = b; tri[3 * t1 + 1] = d_; tri[3 * t1 + 2] = p
-        tri[3 * t2] = d_; tri[3 * t2 + 1] = a; tri[3 * t2 + 2] = p
-        _link(he, b0, h0); _link(he, 3 * t1, h1); _link(he, 3 * t2, h2)
-        _link(he, b0 + 1, 3 * t1 + 2); _link(he, b0 + 2, 3 * t2 + 1); _link(he, 3 * t1 + 1, 3 * t2 + 2)
-        # --- legalize the edges opposite p
-        sp = 0
-        stack[sp] = b0; sp += 1
-        stack[sp] = 3 * t1; sp += 1
-        stack[sp] = 3 * t2; sp += 1
+        tri[3 * t1] = b; tri[3 * t1 + 1] = d_; tri[3 * t1 + 2] = p  # noqa: E702
+        tri[3 * t2] = d_; tri[3 * t2 + 1] = a; tri[3 * t2 + 2] = p  # noqa: E702
+        _link(he, b0, h0)
+        _link(he, 3 * t1, h1)
+        _link(he, 3 * t2, h2)
+        _link(he, b0 + 1, 3 * t1 + 2)
+        _link(he, b0 + 2, 3 * t2 + 1)
+        _link(he, 3 * t1 + 1, 3 * t2 + 2)
+        # Lawson flips of the edges opposite p
+        sp = 3
+        stack[0] = b0
+        stack[1] = 3 * t1
+        stack[2] = 3 * t2
         while sp > 0:
             sp -= 1
             e = stack[sp]
@@ -571,41 +623,251 @@ def _triangulate_incremental(c):
             fb = f - f % 3
             fn = fb + (f + 1) % 3
             fp = fb + (f + 2) % 3
-            u = tri[e]; v = tri[en]; w = tri[ep]; d = tri[fp]
+            u = tri[e]
+            v = tri[en]
+            w = tri[ep]
+            d = tri[fp]
             if not _in_disk(c, u, v, w, d, inf):
                 continue
             flips += 1
             if flips > 64 * n + 1024:
-                return empty, -2
-            ten = he[en]; tep = he[ep]; tfn = he[fn]; tfp = he[fp]
-            tri[e] = d; tri[en] = w; tri[ep] = u
-            tri[f] = w; tri[fn] = d; tri[fp] = v
-            _link(he, e, f); _link(he, en, tep); _link(he, ep, tfn); _link(he, fn, tfp); _link(he, fp, ten)
+                return tri, he, nt, -2
+            ten = he[en]
+            tep = he[ep]
+            tfn = he[fn]
+            tfp = he[fp]
+            tri[e] = d; tri[en] = w; tri[ep] = u  # noqa: E702
+            tri[f] = w; tri[fn] = d; tri[fp] = v  # noqa: E702
+            _link(he, e, f)
+            _link(he, en, tep)
+            _link(he, ep, tfn)
+            _link(he, fn, tfp)
+            _link(he, fp, ten)
             if sp + 2 > stack.shape[0]:
                 stack = np.concatenate((stack, np.empty(stack.shape[0], dtype=np.int64)))
-            stack[sp] = ep; sp += 1
-            stack[sp] = fn; sp += 1
+            stack[sp] = ep
+            stack[sp + 1] = fn
+            sp += 2
         last = t
+    return tri, he, nt, flips
+
+
+@numba.njit(cache=True, nogil=True)
+def _real_triangles(tri: NDArray[np.int64], nt: int, inf: int) -> NDArray[np.int64]:
     m = 0
     for t in range(nt):
-        if tri[3 * t] != inf and tri[3 * t + 1] != inf and tri[3 * t + 2] != inf:
+        if not _is_infinite(tri, t, inf):
             m += 1
     out = np.empty((m, 3), dtype=np.int64)
     m = 0
     for t in range(nt):
-        if tri[3 * t] != inf and tri[3 * t + 1] != inf and tri[3 * t + 2] != inf:
-            out[m, 0] = tri[3 * t]; out[m, 1] = tri[3 * t + 1]; out[m, 2] = tri[3 * t + 2]
+        if not _is_infinite(tri, t, inf):
+            out[m, 0] = tri[3 * t]
+            out[m, 1] = tri[3 * t + 1]
+            out[m, 2] = tri[3 * t + 2]
             m += 1
-    return out, flips
+    return out
 
 
-def delaunay_2d(points: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Delaunay triangles of (N, 2) points, as (T, 3) row indices (empty when all are collinear)."""
+@numba.njit(cache=True, nogil=True)
+def _triangulate_incremental(c: NDArray[np.float64]) -> tuple[NDArray[np.int64], int]:
+    """Delaunay triangles (T, 3) of (N, 2) points by incremental insertion, and the flip count (< 0: failed)."""
+    tri, he, nt, status = _incremental_structure(c)
+    return _real_triangles(tri, nt, c.shape[0]), status
+
+
+# --------------------------------------------------------------------------- two halves on two threads
+
+@numba.njit(cache=True, inline="always")
+def _circle(c, gidx, a, b, d):
+    """Circumcentre x and radius of triangle (a, b, d) (local rows of c), in the order of their global ids."""
+    # sort the three by global index so every caller computes bit-identical values
+    i0, i1, i2 = a, b, d
+    if gidx[i0] > gidx[i1]:
+        i0, i1 = i1, i0
+    if gidx[i1] > gidx[i2]:
+        i1, i2 = i2, i1
+    if gidx[i0] > gidx[i1]:
+        i0, i1 = i1, i0
+    ax = c[i0, 0]; ay = c[i0, 1]
+    bx = c[i1, 0] - ax; by = c[i1, 1] - ay
+    cx = c[i2, 0] - ax; cy = c[i2, 1] - ay
+    den = 2.0 * (bx * cy - by * cx)
+    if den == 0.0:
+        return 0.0, math.inf
+    b2 = bx * bx + by * by
+    c2 = cx * cx + cy * cy
+    ux = (cy * b2 - by * c2) / den
+    uy = (bx * c2 - cx * b2) / den
+    return ax + ux, math.sqrt(ux * ux + uy * uy)
+
+
+@numba.njit(cache=True, nogil=True)
+def _half(c, gidx, m, side, tol):
+    """DT of one half, then per triangle: safe (circumdisk strictly on its own side of x = m, by tol);
+    per vertex: in S (a vertex of an unsafe or infinite triangle) and one incident triangle;
+    and the safe triangles in global ids."""
+    tri, he, nt, status = _incremental_structure(c)
+    n = c.shape[0]
+    inf = n
+    safe = np.zeros(nt, dtype=np.bool_)
+    in_s = np.zeros(n, dtype=np.bool_)
+    vt = np.full(n, -1, dtype=np.int64)
+    n_safe = 0
+    limit = m - tol if side < 0 else m + tol
+    for t in range(nt):
+        a = tri[3 * t]; b = tri[3 * t + 1]; d = tri[3 * t + 2]
+        if a == inf or b == inf or d == inf:
+            for v in (a, b, d):
+                if v != inf:
+                    in_s[v] = True
+                    vt[v] = t
+            continue
+        vt[a] = t; vt[b] = t; vt[d] = t
+        cx, r = _circle(c, gidx, a, b, d)
+        gap = (limit - cx) if side < 0 else (cx - limit)
+        if gap > r:
+            safe[t] = True
+            n_safe += 1
+        else:
+            in_s[a] = True; in_s[b] = True; in_s[d] = True
+    out = np.empty((n_safe, 3), dtype=np.int64)
+    k = 0
+    for t in range(nt):
+        if safe[t]:
+            out[k, 0] = gidx[tri[3 * t]]; out[k, 1] = gidx[tri[3 * t + 1]]; out[k, 2] = gidx[tri[3 * t + 2]]
+            k += 1
+    return tri, he, nt, status, safe, in_s, vt, out
+
+
+@numba.njit(cache=True, inline="always")
+def _local(g, sorted_ids):
+    """Row of global id g in the sorted array, or -1."""
+    lo = 0; hi = sorted_ids.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if sorted_ids[mid] < g:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < sorted_ids.shape[0] and sorted_ids[lo] == g else -1
+
+
+@numba.njit(cache=True, nogil=True)
+def _stitch(c, cA, gA, triA, heA, safeA, vtA, cB, gB, triB, heB, safeB, vtB, gS, triS, ntS, m, tol):
+    """The triangles of DT(S) outside the safe region U (global ids), the hull size of DT(S), success.
+
+    A DT(S) triangle whose circumdisk would be safe lies in U; any other is located by the
+    centroid of its vertices in the half's triangulation on that side: it lies in U iff that
+    triangle is safe.
+    """
+    cS = c[gS]
+    nS = gS.shape[0]
+    out = np.empty((ntS, 3), dtype=np.int64)
+    k = 0
+    hull = 0
+    max_steps = 4 * (gA.shape[0] + gB.shape[0]) + 64
+    for t in range(ntS):
+        a = triS[3 * t]; b = triS[3 * t + 1]; d = triS[3 * t + 2]
+        if a == nS or b == nS or d == nS:
+            hull += 1
+            continue
+        cx, r = _circle(cS, gS, a, b, d)
+        if (m - tol) - cx > r or cx - (m + tol) > r:
+            continue  # would be safe: inside U
+        ga = gS[a]; gb = gS[b]; gd = gS[d]
+        px = (c[ga, 0] + c[gb, 0] + c[gd, 0]) / 3.0
+        py = (c[ga, 1] + c[gb, 1] + c[gd, 1]) / 3.0
+        inside = False
+        if px < m:
+            start = -1
+            for g in (ga, gb, gd):
+                row = _local(g, gA)
+                if row >= 0:
+                    start = vtA[row]
+                    break
+            if start < 0:
+                return out[:0], 0, False
+            u = _locate(cA, triA, heA, gA.shape[0], px, py, start, max_steps)
+            if u < 0:
+                return out[:0], 0, False
+            inside = (not _is_infinite(triA, u, gA.shape[0])) and safeA[u]
+        else:
+            start = -1
+            for g in (ga, gb, gd):
+                row = _local(g, gB)
+                if row >= 0:
+                    start = vtB[row]
+                    break
+            if start < 0:
+                return out[:0], 0, False
+            u = _locate(cB, triB, heB, gB.shape[0], px, py, start, max_steps)
+            if u < 0:
+                return out[:0], 0, False
+            inside = (not _is_infinite(triB, u, gB.shape[0])) and safeB[u]
+        if not inside:
+            out[k, 0] = ga; out[k, 1] = gb; out[k, 2] = gd
+            k += 1
+    return out[:k], hull, True
+
+
+def _triangulate_split(c: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Delaunay triangles of (N, 2) points on two threads (see the module docstring); same result as serial."""
+    n = len(c)
+    x = c[:, 0]
+    m = float(np.partition(x, n // 2)[n // 2])
+    gA = np.flatnonzero(x < m)
+    gB = np.flatnonzero(x >= m)
+    if len(gA) < 3 or len(gB) < 3:
+        return _triangulate_any(c)
+    span = float(np.ptp(c, axis=0).max())
+    tol = 1e-9 * span
+    res: dict[str, Any] = {}
+    cA = np.ascontiguousarray(c[gA])
+    cB = np.ascontiguousarray(c[gB])
+    th = threading.Thread(target=lambda: res.__setitem__("A", _half(cA, gA, m, -1, tol)), name="sre-delaunay")
+    th.start()
+    triB, heB, ntB, stB, safeB, sB, vtB, outB = _half(cB, gB, m, 1, tol)
+    th.join()
+    triA, heA, ntA, stA, safeA, sA, vtA, outA = res["A"]
+    if stA < 0 or stB < 0 or ntA == 0 or ntB == 0:
+        return _triangulate_any(c)
+    gS = np.concatenate([gA[sA], gB[sB]])
+    gS.sort()
+    triS, heS, ntS, stS = _incremental_structure(np.ascontiguousarray(c[gS]))
+    if stS < 0:
+        return _triangulate_any(c)
+    X, hull, ok = _stitch(c, cA, gA, triA, heA, safeA, vtA, cB, gB, triB, heB, safeB, vtB, gS, triS, ntS, m, tol)
+    # Euler: a triangulation of V points with H on the hull has 2V - 2 - H triangles; a gap or
+    # an overlap between the parts (possible only at rounding-level ties) changes the count.
+    n_used = int((vtA >= 0).sum() + (vtB >= 0).sum())
+    if not ok or len(outA) + len(outB) + len(X) != 2 * n_used - 2 - hull:
+        return _triangulate_any(c)
+    return np.concatenate([outA, outB, X])
+
+
+def delaunay_2d(points: NDArray[np.float64], threads: int = 1) -> NDArray[np.int64]:
+    """Delaunay triangles of (N, 2) points, as (T, 3) row indices (empty when all are collinear).
+
+    ``threads`` >= 2 triangulates two halves at once when there are at least
+    :data:`SPLIT_MIN_POINTS` points: the same triangles in another order (at exact ties,
+    four cocircular points, possibly the other, equally valid, diagonal).
+    """
     pts = np.ascontiguousarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"`points` must have shape (N, 2), got {pts.shape}")
     if not np.isfinite(pts).all():
         raise ValueError("`points` must be finite")
+    return _triangulate_threads(pts, threads)
+
+
+#: Fewest points for which :func:`delaunay_2d` splits the work between two threads.
+SPLIT_MIN_POINTS = 20_000
+
+
+def _triangulate_threads(pts: NDArray[np.float64], threads: int) -> NDArray[np.int64]:
+    if threads >= 2 and len(pts) >= SPLIT_MIN_POINTS:
+        return _triangulate_split(pts)
     return _triangulate_any(pts)
 
 
@@ -615,7 +877,7 @@ def _triangulate_any(pts: NDArray[np.float64]) -> NDArray[np.int64]:
     return tri if flips >= 0 else _triangulate(pts)
 
 
-def view_sphere_triangles(directions: NDArray[np.float64]) -> NDArray[np.int64]:
+def view_sphere_triangles(directions: NDArray[np.float64], threads: int = 1) -> NDArray[np.int64]:
     """Spherical Delaunay triangles of (N, 3) unit vectors, via a stereographic projection.
 
     Stereographic projection maps circles on the sphere to circles in the plane, so the
@@ -623,6 +885,7 @@ def view_sphere_triangles(directions: NDArray[np.float64]) -> NDArray[np.int64]:
     triangles whose circumcircle holds the projection pole. The pole is put where the
     directions are sparsest among a few candidates (opposite their mean, and the six axis
     directions): there the missing triangles are the wide "lid" ones that the α test drops.
+    ``threads``: as in :func:`delaunay_2d`.
     """
     u = np.asarray(directions, dtype=np.float64)
     if len(u) < 3:
@@ -639,7 +902,7 @@ def view_sphere_triangles(directions: NDArray[np.float64]) -> NDArray[np.int64]:
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(pole, e1)
     plane, idx = _stereographic(u, pole, e1, e2)
-    tri = _triangulate_any(plane)
+    tri = _triangulate_threads(plane, threads)
     return tri if len(idx) == len(u) else idx[tri]
 
 

@@ -6,8 +6,9 @@ included). Points are bucketed in cubic cells of edge r and sorted by cell key
 3 x 3 x 3 neighbourhood of a cell is 9 contiguous runs of the sorted points (found by a
 binary search in each neighbouring column). The distance test is exact, so the result
 equals the k-d-tree pair sum of the reference path up to floating-point summation order.
-Cells are processed in parallel (``numba.prange``); each point's sum is accumulated by one
-thread in a fixed order, so the result does not depend on the thread count.
+Two kernels: on one thread each pair is tested once (a cell meets only the cells after it
+in key order: half the tests); on several, cells are processed in parallel
+(``numba.prange``), each point accumulating its own full neighbourhood.
 """
 
 from __future__ import annotations
@@ -26,6 +27,81 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     # OpenMP (libgomp) is thread-safe for calls from several threads at once, unlike
     # 'workqueue'; numba's TBB layer needs a newer TBB than open3d's wheel ships.
     numba.config.THREADING_LAYER = "omp"
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _sum3_pairs(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.float64], vx: NDArray[np.float64],
+                vy: NDArray[np.float64], vz: NDArray[np.float64], r2: float, cell_start: NDArray[np.int64],
+                cell_ijk: NDArray[np.int64], col_start: NDArray[np.int64], n_i: int, n_j: int) -> NDArray[np.float64]:
+    """One thread, each pair once: a cell meets the cells after it in key order (half the distance tests)."""
+    n = x.shape[0]
+    ox = vx.copy()  # every point counts itself
+    oy = vy.copy()
+    oz = vz.copy()
+    cell_k = np.ascontiguousarray(cell_ijk[:, 2])
+    run_lo = np.empty(6, dtype=np.int64)
+    run_hi = np.empty(6, dtype=np.int64)
+    for c in range(cell_ijk.shape[0]):
+        ci = cell_ijk[c, 0]
+        cj = cell_ijk[c, 1]
+        ck = cell_ijk[c, 2]
+        a1 = cell_start[c + 1]
+        # later cells of the own column (k + 1 only), then the four later columns (k - 1 .. k + 1)
+        n_runs = 0
+        if c + 1 < cell_ijk.shape[0] and cell_ijk[c + 1, 0] == ci and cell_ijk[c + 1, 1] == cj \
+                and cell_k[c + 1] == ck + 1:
+            run_lo[0] = cell_start[c + 1]
+            run_hi[0] = cell_start[c + 2]
+            n_runs = 1
+        for q in range(4):
+            ni = ci + (0 if q == 0 else 1)
+            nj = cj + (1 if q == 0 else q - 2)
+            if ni >= n_i or nj < 0 or nj >= n_j:
+                continue
+            col = ni * n_j + nj
+            c0 = col_start[col]
+            c1 = col_start[col + 1]
+            if c1 <= c0:
+                continue
+            first = _lower_bound_k(cell_k, c0, c1, ck - 1)
+            last = _lower_bound_k(cell_k, first, c1, ck + 2)
+            if last > first:
+                run_lo[n_runs] = cell_start[first]
+                run_hi[n_runs] = cell_start[last]
+                n_runs += 1
+        for i in range(cell_start[c], a1):
+            px = x[i]
+            py = y[i]
+            pz = z[i]
+            wx = vx[i]
+            wy = vy[i]
+            wz = vz[i]
+            sx = 0.0
+            sy = 0.0
+            sz = 0.0
+            for q in range(-1, n_runs):
+                lo = i + 1 if q < 0 else run_lo[q]  # q = -1: the rest of the own cell
+                hi = a1 if q < 0 else run_hi[q]
+                for j in range(lo, hi):
+                    dx = x[j] - px
+                    dy = y[j] - py
+                    dz = z[j] - pz
+                    w = 1.0 if dx * dx + dy * dy + dz * dz <= r2 else 0.0
+                    sx += w * vx[j]
+                    sy += w * vy[j]
+                    sz += w * vz[j]
+                    ox[j] += w * wx
+                    oy[j] += w * wy
+                    oz[j] += w * wz
+            ox[i] += sx
+            oy[i] += sy
+            oz[i] += sz
+    out = np.empty((n, 3))
+    for i in range(n):
+        out[i, 0] = ox[i]
+        out[i, 1] = oy[i]
+        out[i, 2] = oz[i]
+    return out
 
 
 #: Largest (i, j) column table of the cell grid (two int64 arrays of this length).
@@ -197,7 +273,9 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
                threads: int | None = None) -> NDArray[np.float64]:
     """Sum of ``values`` (N, k) over the points within ``radius`` [m] of each point (N, 3), itself included.
 
-    ``threads``: numba threads for the sums (None: all; the result does not depend on it).
+    ``threads``: 1 sums each pair once on the calling thread; None (numba's default) or >= 2
+    visits every point's neighbourhood in parallel. The two agree to rounding (about 1e-15
+    relative); each is deterministic.
     """
     p = np.ascontiguousarray(points, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
@@ -217,7 +295,11 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
     out = np.empty((len(p), k))
     for g in range(0, k, 3):  # three value columns per pass
         cols = [np.ascontiguousarray(vs[:, g + q]) if g + q < k else np.zeros(len(p)) for q in range(3)]
-        with numba_threads(threads):
-            part = _sum3(*xyz, *cols, radius * radius, cell_start, cell_ijk, col_start, int(n_i), int(n_j))
+        args = (*xyz, *cols, radius * radius, cell_start, cell_ijk, col_start, int(n_i), int(n_j))
+        if threads == 1:
+            part = _sum3_pairs(*args)
+        else:
+            with numba_threads(threads):
+                part = _sum3(*args)
         out[order, g:min(g + 3, k)] = part[:, :min(3, k - g)]
     return out

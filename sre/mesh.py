@@ -100,8 +100,8 @@ def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], a
 
 def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
                               max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast",
-                              refine: tuple[float, float, Literal["strict", "paper"]] | None = None
-                              ) -> tuple[Mesh, FaceGeometry]:
+                              refine: tuple[float, float, Literal["strict", "paper"]] | None = None,
+                              threads: int = 1) -> tuple[Mesh, FaceGeometry]:
     """Single-sheet mesh of points seen from ``origin``, keeping triangles of enclosing radius <= alpha.
 
     Parameters
@@ -120,6 +120,8 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
         the spherical Delaunay triangulation, so the kept faces are the same.
     refine : (max_area, max_edge, rule), optional
         Also apply :func:`refine_faces` (in the same pass on the fast path).
+    threads : int
+        Threads for the fast path's triangulation (>= 2: two halves at once, same faces).
 
     Returns
     -------
@@ -139,7 +141,7 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
         u, idx = unit_directions(pts, o)
         if len(u) < 4:
             return empty
-        tri = view_sphere_triangles(u)
+        tri = view_sphere_triangles(u, threads)
         tri = tri if len(idx) == len(pts) else idx[tri]
     elif implementation == "reference":
         d = pts - o

@@ -227,25 +227,28 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         with clock.stage("roughness"):
             c_edge = 2.0 * p.centroid_alpha_m if p.max_face_edge is None else p.max_face_edge
             return view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
-                                             p.implementation, (p.max_face_area, c_edge, p.refine_rule))[0]
+                                             p.implementation, (p.max_face_area, c_edge, p.refine_rule),
+                                             threads=p.threads - 1)[0]
 
     # The virtual plane and the ellipses need only the cloud, the centroid mesh only the face
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
     # most numpy / scipy work release the GIL), and the layers that need no roughness are
-    # rasterised while the centroid mesh is still being built. Each stage's time is its own wall time.
+    # rasterised while the centroid mesh is still being built. With threads >= 3 each mesh
+    # also triangulates two halves at once (the spare threads). Results do not depend on
+    # `threads`. Each stage's time is its own wall time.
     staged = None
     with (ThreadPoolExecutor(max_workers=p.threads - 1, thread_name_prefix="sre") if p.threads > 1
           else _InlineExecutor()) as pool:
         planes = pool.submit(plane_and_modes)
         with clock.stage("mesh"):
             mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha, p.max_incidence_deg, p.implementation,
-                                                  (p.max_face_area, p.face_edge_limit, p.refine_rule))
+                                                  (p.max_face_area, p.face_edge_limit, p.refine_rule),
+                                                  threads=p.threads - 1)
             normal_raw, area, centroid = geo.normal, geo.area, geo.centroid
         c_meshes = pool.submit(centroid_mesh, centroid)
         with clock.stage("slope"):
-            # one thread fewer than allowed: the centroid mesh runs on another
-            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation,
-                                    threads=max(1, p.threads - 1))
+            # on this thread only (each pair once), while the centroid mesh runs on the others
+            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, threads=1)
             slope = slope_deg(normal)
         if spec is not None:
             with clock.stage("layers"):

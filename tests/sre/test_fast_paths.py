@@ -91,18 +91,29 @@ def test_radius_sum_equals_kd_tree_pairs():
                                atol=1e-12)
 
 
-def test_threads_do_not_change_the_result():
+def test_threads_do_not_change_the_result(monkeypatch):
+    import sre._delaunay as dl
+
+    monkeypatch.setattr(dl, "SPLIT_MIN_POINTS", 1000)  # threads >= 3 also split both triangulations
     scan = scenes.doorway().scan(scenes.SpinningLidar(noise_m=0.01, tilts_deg=(0.0, 20.0, 40.0)),
                                  sensor_to_base=scenes.pose_matrix((0, 0, 1.7)), with_seen_area=False)
-    runs = [sre.analyze(scan.points, sensor_to_base=scan.sensor_to_base, params={"threads": t},
-                        grid={"size": [6, 6], "resolution": 0.2, "yaw_bins": 8}) for t in (1, 2, 1)]
-    for other in runs[1:]:
-        r0 = {k: v for k, v in runs[0].report.items() if k != "timings_ms"}
-        r1 = {k: v for k, v in other.report.items() if k != "timings_ms"}
-        assert r0 == r1
-        assert runs[0].layers.keys() == other.layers.keys()
-        for name, layer in runs[0].layers.items():
+    runs = {t: sre.analyze(scan.points, sensor_to_base=scan.sensor_to_base, params={"threads": t},
+                           grid={"size": [6, 6], "resolution": 0.2, "yaw_bins": 8}) for t in (1, 2, 3)}
+    again = sre.analyze(scan.points, sensor_to_base=scan.sensor_to_base, params={"threads": 1},
+                        grid={"size": [6, 6], "resolution": 0.2, "yaw_bins": 8})
+    strip = lambda a: {k: v for k, v in a.report.items() if k != "timings_ms"}  # noqa: E731
+    for other in (runs[2], again):  # bit for bit
+        assert strip(runs[1]) == strip(other)
+        assert runs[1].layers.keys() == other.layers.keys()
+        for name, layer in runs[1].layers.items():
             assert layer.tobytes() == other.layers[name].tobytes(), name
+    # Three threads split each triangulation in two halves: the same triangles but at exact
+    # ties (cocircular lidar directions), where an equally valid diagonal may be chosen.
+    a, b = runs[1].report, runs[3].report
+    assert b["mesh"]["faces"] == pytest.approx(a["mesh"]["faces"], rel=1e-3)
+    assert b["mesh"]["area_m2"] == pytest.approx(a["mesh"]["area_m2"], rel=1e-3)
+    assert b["slope"]["deg"]["median"] == pytest.approx(a["slope"]["deg"]["median"], abs=0.1)
+    assert [m["feasible"] for m in b["modes"]] == [m["feasible"] for m in a["modes"]]
 
 
 def test_face_roughness_kernel_equals_numpy_reference():
@@ -185,3 +196,35 @@ def test_incremental_and_sweep_triangulate_degenerate_point_sets(case):
         radius = np.linalg.norm(a[:, 0] - centre, axis=1)
         nearest = cKDTree(pts).query(centre)[0]
         assert (nearest >= radius * (1 - 1e-9)).all()
+
+
+@pytest.mark.parametrize("case", ["uniform", "annulus", "clustered"])
+def test_two_thread_triangulation_equals_one_thread(case, monkeypatch):
+    import sre._delaunay as dl
+
+    rng = np.random.default_rng(11)
+    n = 30_000
+    if case == "uniform":
+        p = rng.uniform(-1, 1, (n, 2))
+    elif case == "annulus":  # a 360° lidar's directions: a ring with a hole, projected
+        t, r = rng.uniform(0, 2 * np.pi, n), rng.uniform(1.0, 1.4, n)
+        p = np.stack([r * np.cos(t), r * np.sin(t)], 1)
+    else:  # dense clusters and sparse background: very unequal halves' hulls
+        p = np.concatenate([rng.normal(0, 0.01, (n // 2, 2)), rng.uniform(-3, 3, (n // 2, 2))])
+    one = dl.delaunay_2d(p, threads=1)
+
+    def no_fallback(pts):
+        raise AssertionError("the split path fell back to the serial triangulation")
+
+    monkeypatch.setattr(dl, "_triangulate_any", no_fallback)
+    two = dl.delaunay_2d(p, threads=2)
+    assert len(two) == len(one) and _canon(two) == _canon(one)
+
+
+def test_sweep_fallback_gives_the_same_triangulation(monkeypatch):
+    import sre._delaunay as dl
+
+    p = np.random.default_rng(4).uniform(-1, 1, (3000, 2))
+    normal = dl.delaunay_2d(p)
+    monkeypatch.setattr(dl, "_triangulate_incremental", lambda pts: (np.empty((0, 3), dtype=np.int64), -1))
+    assert _canon(dl.delaunay_2d(p)) == _canon(normal)
