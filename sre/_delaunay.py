@@ -970,7 +970,79 @@ def unit_directions(points: NDArray[np.float64], origin: NDArray[np.float64], mi
     return u[:m], idx[:m]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
+def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal, area,
+              centroid, edges, k) -> bool:
+    """Test triangle t and, when kept, write it at row k of the outputs."""
+    i0 = tri[t, 0]
+    i1 = tri[t, 1]
+    i2 = tri[t, 2]
+    e0x = points[i1, 0] - points[i0, 0]
+    e0y = points[i1, 1] - points[i0, 1]
+    e0z = points[i1, 2] - points[i0, 2]
+    e1x = points[i2, 0] - points[i0, 0]
+    e1y = points[i2, 1] - points[i0, 1]
+    e1z = points[i2, 2] - points[i0, 2]
+    e2x = points[i2, 0] - points[i1, 0]
+    e2y = points[i2, 1] - points[i1, 1]
+    e2z = points[i2, 2] - points[i1, 2]
+    l0 = e0x * e0x + e0y * e0y + e0z * e0z  # |v1v2|^2, |v1v3|^2, |v2v3|^2
+    l1 = e1x * e1x + e1y * e1y + e1z * e1z
+    l2 = e2x * e2x + e2y * e2y + e2z * e2z
+    longest = max(l0, l1, l2)
+    nx = e0y * e1z - e0z * e1y
+    ny = e0z * e1x - e0x * e1z
+    nz = e0x * e1y - e0y * e1x
+    twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if longest > 4.0 * alpha * alpha or not twice_area > 0.0:
+        return False
+    if 2.0 * longest >= l0 + l1 + l2:  # obtuse or right: the smallest ball sits on the longest side
+        radius2 = longest / 4.0
+    else:
+        radius2 = l0 * l1 * l2 / (4.0 * twice_area * twice_area)  # (abc / 4A)^2, 2A = |n|
+    gx = (points[i0, 0] + points[i1, 0] + points[i2, 0]) / 3.0
+    gy = (points[i0, 1] + points[i1, 1] + points[i2, 1]) / 3.0
+    gz = (points[i0, 2] + points[i1, 2] + points[i2, 2]) / 3.0
+    sx = origin[0] - gx
+    sy = origin[1] - gy
+    sz = origin[2] - gz
+    towards = nx * sx + ny * sy + nz * sz
+    dist = max(math.sqrt(sx * sx + sy * sy + sz * sz), 1e-12)
+    if radius2 > alpha * alpha or abs(towards) < cos_max_incidence * twice_area * dist:
+        return False
+    a = 0.5 * twice_area
+    if rule == 1 and not (a <= max_area and math.sqrt(longest) <= max_edge):
+        return False
+    if rule == 2 and not (a <= max_area or math.sqrt(min(l0, l1, l2)) <= max_edge):
+        return False
+    sign = 1.0
+    faces[k, 0] = i0
+    faces[k, 1] = i1
+    faces[k, 2] = i2
+    edges[k, 0] = math.sqrt(l0)
+    edges[k, 1] = math.sqrt(l1)
+    if towards < 0.0:  # wind towards the sensor: swap v2 and v3
+        faces[k, 1] = i2
+        faces[k, 2] = i1
+        sign = -1.0
+        edges[k, 0] = math.sqrt(l1)
+        edges[k, 1] = math.sqrt(l0)
+    edges[k, 2] = math.sqrt(l2)
+    normal[k, 0] = sign * nx / twice_area
+    normal[k, 1] = sign * ny / twice_area
+    normal[k, 2] = sign * nz / twice_area
+    area[k] = a
+    centroid[k, 0] = gx
+    centroid[k, 1] = gy
+    centroid[k, 2] = gz
+    return True
+
+
+#: Triangles per block of the parallel lift (each block is compacted on its own, then concatenated).
+_LIFT_BLOCK = 8192
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
 def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64], alpha: float,
           cos_max_incidence: float, max_area: float, max_edge: float, rule: int):
     n = tri.shape[0]
@@ -979,65 +1051,34 @@ def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[n
     area = np.empty(n)
     centroid = np.empty((n, 3))
     edges = np.empty((n, 3))
-    e = np.empty((3, 3))  # scratch: v2 - v1, v3 - v1, v3 - v2
-    l2 = np.empty(3)
-    g = np.empty(3)
-    k = 0  # kept faces so far; each is written at row k (k <= t)
-    for t in range(n):
-        i0 = tri[t, 0]
-        i1 = tri[t, 1]
-        i2 = tri[t, 2]
-        for q in range(3):
-            e[0, q] = points[i1, q] - points[i0, q]
-            e[1, q] = points[i2, q] - points[i0, q]
-            e[2, q] = points[i2, q] - points[i1, q]
-            g[q] = (points[i0, q] + points[i1, q] + points[i2, q]) / 3.0
-        for m in range(3):
-            l2[m] = e[m, 0] * e[m, 0] + e[m, 1] * e[m, 1] + e[m, 2] * e[m, 2]
-        longest = l2.max()
-        nx = e[0, 1] * e[1, 2] - e[0, 2] * e[1, 1]
-        ny = e[0, 2] * e[1, 0] - e[0, 0] * e[1, 2]
-        nz = e[0, 0] * e[1, 1] - e[0, 1] * e[1, 0]
-        twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
-        if longest > 4.0 * alpha * alpha or not twice_area > 0.0:
-            continue
-        if 2.0 * longest >= l2.sum():  # obtuse or right: the smallest ball sits on the longest side
-            radius2 = longest / 4.0
-        else:
-            radius2 = l2[0] * l2[1] * l2[2] / (4.0 * twice_area * twice_area)  # (abc / 4A)^2, 2A = |n|
-        sx = origin[0] - g[0]
-        sy = origin[1] - g[1]
-        sz = origin[2] - g[2]
-        towards = nx * sx + ny * sy + nz * sz
-        dist = max(math.sqrt(sx * sx + sy * sy + sz * sz), 1e-12)
-        if radius2 > alpha * alpha or abs(towards) < cos_max_incidence * twice_area * dist:
-            continue
-        a = 0.5 * twice_area
-        if rule == 1 and not (a <= max_area and math.sqrt(longest) <= max_edge):
-            continue
-        if rule == 2 and not (a <= max_area or math.sqrt(l2.min()) <= max_edge):
-            continue
-        sign = 1.0
-        faces[k, 0] = i0
-        faces[k, 1] = i1
-        faces[k, 2] = i2
-        edges[k, 0] = math.sqrt(l2[0])
-        edges[k, 1] = math.sqrt(l2[1])
-        if towards < 0.0:  # wind towards the sensor: swap v2 and v3
-            faces[k, 1] = i2
-            faces[k, 2] = i1
-            sign = -1.0
-            edges[k, 0] = math.sqrt(l2[1])
-            edges[k, 1] = math.sqrt(l2[0])
-        edges[k, 2] = math.sqrt(l2[2])
-        normal[k, 0] = sign * nx / twice_area
-        normal[k, 1] = sign * ny / twice_area
-        normal[k, 2] = sign * nz / twice_area
-        area[k] = a
-        for q in range(3):
-            centroid[k, q] = g[q]
-        k += 1
-    return faces[:k], normal[:k], area[:k], centroid[:k], edges[:k]
+    n_blocks = (n + _LIFT_BLOCK - 1) // _LIFT_BLOCK
+    kept = np.zeros(n_blocks + 1, dtype=np.int64)
+    for blk in numba.prange(n_blocks):  # each block writes its kept faces from its own first row
+        k = blk * _LIFT_BLOCK
+        for t in range(blk * _LIFT_BLOCK, min(n, (blk + 1) * _LIFT_BLOCK)):
+            if _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal,
+                         area, centroid, edges, k):
+                k += 1
+        kept[blk + 1] = k - blk * _LIFT_BLOCK
+    for blk in range(n_blocks):
+        kept[blk + 1] += kept[blk]
+    m = kept[n_blocks]
+    out_faces = np.empty((m, 3), dtype=np.int64)
+    out_normal = np.empty((m, 3))
+    out_area = np.empty(m)
+    out_centroid = np.empty((m, 3))
+    out_edges = np.empty((m, 3))
+    for blk in numba.prange(n_blocks):  # concatenate the blocks, in order
+        src = blk * _LIFT_BLOCK
+        for r in range(kept[blk + 1] - kept[blk]):
+            dst = kept[blk] + r
+            out_area[dst] = area[src + r]
+            for q in range(3):
+                out_faces[dst, q] = faces[src + r, q]
+                out_normal[dst, q] = normal[src + r, q]
+                out_centroid[dst, q] = centroid[src + r, q]
+                out_edges[dst, q] = edges[src + r, q]
+    return out_faces, out_normal, out_area, out_centroid, out_edges
 
 
 #: ``rule`` codes of :func:`lift_and_filter`: no refinement, SPEC §2 'strict', the paper's literal rule.
