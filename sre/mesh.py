@@ -115,13 +115,15 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     max_incidence_deg : float
         Largest angle between a kept triangle's normal and its line of sight [deg]; 90 keeps all.
     implementation : {'fast', 'reference'}
-        'fast': Delaunator on a stereographic projection of the directions
-        (:mod:`sre._delaunay`); 'reference': qhull's convex hull of the directions. Both give
-        the spherical Delaunay triangulation, so the kept faces are the same.
+        'fast': a numba Delaunay triangulation (incremental insertion) of a stereographic
+        projection of the directions (:mod:`sre._delaunay`); 'reference': qhull's convex hull
+        of the directions. Both give the spherical Delaunay triangulation, so the kept faces
+        are the same (up to ties between equally valid diagonals).
     refine : (max_area, max_edge, rule), optional
         Also apply :func:`refine_faces` (in the same pass on the fast path).
     threads : int
-        Threads for the fast path's triangulation (>= 2: two halves at once, same faces).
+        Threads for the fast path's triangulation (>= 2: two halves at once, same faces up to
+        ties) and face pass.
 
     Returns
     -------

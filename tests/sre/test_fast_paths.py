@@ -1,4 +1,4 @@
-"""The fast paths (numba Delaunator, cell-bucketed neighbourhood sums) against the reference ones."""
+"""The fast paths (numba Delaunay, cell-bucketed neighbourhood sums, numba kernels) against the reference ones."""
 
 import numpy as np
 import pytest
@@ -17,12 +17,12 @@ def _canon(tri):
 
 
 @pytest.mark.parametrize("n", [3, 10, 1000, 20000])
-def test_delaunator_equals_qhull_on_points_in_general_position(n):
+def test_delaunay_equals_qhull_on_points_in_general_position(n):
     p = np.random.default_rng(n).uniform(-1, 1, size=(n, 2))
     assert _canon(delaunay_2d(p)) == _canon(Delaunay(p).simplices)
 
 
-def test_delaunator_degenerate_inputs():
+def test_delaunay_degenerate_inputs():
     assert delaunay_2d(np.zeros((2, 2))).shape == (0, 3)
     line = np.stack([np.linspace(0, 1, 20), np.linspace(0, 2, 20)], 1)
     assert delaunay_2d(line).shape == (0, 3)
