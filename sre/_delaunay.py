@@ -1,4 +1,4 @@
-"""Fast 2-D Delaunay triangulation in numba: incremental insertion in BRIO order, Delaunator as fallback.
+"""Fast 2-D Delaunay triangulation in numba: incremental insertion in BRIO order (qhull as the fallback).
 
 The main path (:func:`_incremental_structure`) inserts the points one by one in a
 *biased randomised insertion order* (Amenta, Choi and Rote 2003: rounds of about doubling
@@ -8,9 +8,9 @@ restores the Delaunay condition by Lawson flips. The convex hull is closed by on
 vertex at infinity (as in CGAL): a hull edge's infinite triangle has the open half-plane
 beyond the edge as its "circumdisk", so points outside the hull need no special case.
 Expected O(n log n) and, unlike a radial sweep, insensitive to the input's structure: on
-lidar rings (circles of equally spaced directions) it does 3 flips per point where
-Delaunator's sweep does about 15 (measured on a VLP-16 sweep: 0.45 against 0.76 µs per
-point). The order is fixed, so results are reproducible.
+lidar rings (circles of equally spaced directions) it does 3 flips per point where a port
+of mapbox's Delaunator sweep did about 15 (measured on a VLP-16 sweep: 0.45 against 0.76
+µs per point; qhull is about 8x slower still). The order is fixed, so results are reproducible.
 
 Two threads (:func:`_triangulate_split`, for ``threads >= 2`` and at least
 :data:`SPLIT_MIN_POINTS` points): the points are split at the median x into A and B, and
@@ -25,9 +25,9 @@ falls back to one thread. The triangles are the same as with one thread in gener
 position (tested); at exact ties (four cocircular points: lidar rings, pixel grids) an
 equally valid diagonal may be chosen.
 
-Delaunator's sweep-hull algorithm (a port of mapbox/Delaunator, V. Agafonkin, ISC licence,
-https://github.com/mapbox/delaunator; :func:`_triangulate`) is kept as the fallback for the
-(never observed) case where a walk or the flips exceed their budget.
+When a walk or the flips exceed their budget (never observed; possible only on
+near-degenerate input with floating-point predicates) the points go to qhull
+(``scipy.spatial.Delaunay``) instead.
 
 For points in general position the Delaunay triangulation is unique, so all paths equal
 ``scipy.spatial.Delaunay``'s (tests compare them); at exact ties they may pick different,
@@ -45,65 +45,14 @@ import math
 import threading
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from ._numba import numba
 
 __all__ = ["delaunay_2d"]
 
 _EPSILON = 2.0 ** -52
-_STACK_SIZE = 1 << 16
-
-
-@numba.njit(cache=True, inline="always")
-def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> float:
-    # Delaunator's orient2d: negative for counter-clockwise (a, b, c) in standard axes.
-    return (ay - cy) * (bx - cx) - (ax - cx) * (by - cy)
-
-
-@numba.njit(cache=True, inline="always")
-def _in_circle(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, px: float, py: float) -> bool:
-    dx = ax - px
-    dy = ay - py
-    ex = bx - px
-    ey = by - py
-    fx = cx - px
-    fy = cy - py
-    ap = dx * dx + dy * dy
-    bp = ex * ex + ey * ey
-    cp = fx * fx + fy * fy
-    return dx * (ey * cp - bp * fy) - dy * (ex * cp - bp * fx) + ap * (ex * fy - ey * fx) < 0.0
-
-
-@numba.njit(cache=True, inline="always")
-def _circumradius2(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> float:
-    dx = bx - ax
-    dy = by - ay
-    ex = cx - ax
-    ey = cy - ay
-    bl = dx * dx + dy * dy
-    cl = ex * ex + ey * ey
-    den = dx * ey - dy * ex
-    if den == 0.0:
-        return math.inf
-    d = 0.5 / den
-    x = (ey * bl - dy * cl) * d
-    y = (dx * cl - ex * bl) * d
-    return x * x + y * y
-
-
-@numba.njit(cache=True, inline="always")
-def _pseudo_angle(dx: float, dy: float) -> float:
-    s = abs(dx) + abs(dy)
-    if s == 0.0:
-        return 0.0
-    p = dx / s
-    return (3.0 - p) / 4.0 if dy > 0.0 else (1.0 + p) / 4.0
-
-
-@numba.njit(cache=True, inline="always")
-def _hash_key(x: float, y: float, cx: float, cy: float, size: int) -> int:
-    return int(math.floor(_pseudo_angle(x - cx, y - cy) * size)) % size
 
 
 @numba.njit(cache=True, inline="always")
@@ -111,241 +60,6 @@ def _link(halfedges: NDArray[np.int64], a: int, b: int) -> None:
     halfedges[a] = b
     if b != -1:
         halfedges[b] = a
-
-
-@numba.njit(cache=True, nogil=True)
-def _legalize(a: int, coords: NDArray[np.float64], triangles: NDArray[np.int64], halfedges: NDArray[np.int64],
-              hull_tri: NDArray[np.int64], hull_prev: NDArray[np.int64], hull_start: int,
-              stack: NDArray[np.int64]) -> int:
-    i = 0
-    ar = 0
-    while True:
-        b = halfedges[a]
-        a0 = a - a % 3
-        ar = a0 + (a + 2) % 3
-        if b == -1:
-            if i == 0:
-                break
-            i -= 1
-            a = stack[i]
-            continue
-        b0 = b - b % 3
-        al = a0 + (a + 1) % 3
-        bl = b0 + (b + 2) % 3
-        p0 = triangles[ar]
-        pr = triangles[a]
-        pl = triangles[al]
-        p1 = triangles[bl]
-        illegal = _in_circle(coords[p0, 0], coords[p0, 1], coords[pr, 0], coords[pr, 1],
-                             coords[pl, 0], coords[pl, 1], coords[p1, 0], coords[p1, 1])
-        if illegal:
-            triangles[a] = p1
-            triangles[b] = p0
-            hbl = halfedges[bl]
-            if hbl == -1:  # edge swapped on the other side of the hull (rare): fix the reference
-                e = hull_start
-                while True:
-                    if hull_tri[e] == bl:
-                        hull_tri[e] = a
-                        break
-                    e = hull_prev[e]
-                    if e == hull_start:
-                        break
-            _link(halfedges, a, hbl)
-            _link(halfedges, b, halfedges[ar])
-            _link(halfedges, ar, bl)
-            br = b0 + (b + 1) % 3
-            if i < stack.shape[0]:
-                stack[i] = br
-                i += 1
-        else:
-            if i == 0:
-                break
-            i -= 1
-            a = stack[i]
-    return ar
-
-
-@numba.njit(cache=True, nogil=True)
-def _add_triangle(t: int, i0: int, i1: int, i2: int, a: int, b: int, c: int,
-                  triangles: NDArray[np.int64], halfedges: NDArray[np.int64]) -> int:
-    triangles[t] = i0
-    triangles[t + 1] = i1
-    triangles[t + 2] = i2
-    _link(halfedges, t, a)
-    _link(halfedges, t + 1, b)
-    _link(halfedges, t + 2, c)
-    return t
-
-
-@numba.njit(cache=True, nogil=True)
-def _triangulate(coords: NDArray[np.float64]) -> NDArray[np.int64]:
-    n = coords.shape[0]
-    empty = np.empty((0, 3), dtype=np.int64)
-    if n < 3:
-        return empty
-    max_triangles = max(2 * n - 5, 0)
-    triangles = np.empty(max_triangles * 3, dtype=np.int64)
-    halfedges = np.empty(max_triangles * 3, dtype=np.int64)
-    hash_size = int(math.ceil(math.sqrt(n)))
-    hull_prev = np.zeros(n, dtype=np.int64)
-    hull_next = np.zeros(n, dtype=np.int64)
-    hull_tri = np.zeros(n, dtype=np.int64)
-    hull_hash = np.full(hash_size, -1, dtype=np.int64)
-    stack = np.empty(_STACK_SIZE, dtype=np.int64)
-
-    min_x = math.inf
-    min_y = math.inf
-    max_x = -math.inf
-    max_y = -math.inf
-    for i in range(n):
-        x = coords[i, 0]
-        y = coords[i, 1]
-        min_x = min(min_x, x)
-        min_y = min(min_y, y)
-        max_x = max(max_x, x)
-        max_y = max(max_y, y)
-    cx = (min_x + max_x) / 2.0
-    cy = (min_y + max_y) / 2.0
-
-    i0 = 0
-    best = math.inf
-    for i in range(n):
-        d = (cx - coords[i, 0]) ** 2 + (cy - coords[i, 1]) ** 2
-        if d < best:
-            i0 = i
-            best = d
-    i0x = coords[i0, 0]
-    i0y = coords[i0, 1]
-    i1 = -1
-    best = math.inf
-    for i in range(n):
-        if i == i0:
-            continue
-        d = (i0x - coords[i, 0]) ** 2 + (i0y - coords[i, 1]) ** 2
-        if d < best and d > 0.0:
-            i1 = i
-            best = d
-    if i1 < 0:
-        return empty
-    i1x = coords[i1, 0]
-    i1y = coords[i1, 1]
-    i2 = -1
-    min_radius = math.inf
-    for i in range(n):
-        if i == i0 or i == i1:
-            continue
-        r = _circumradius2(i0x, i0y, i1x, i1y, coords[i, 0], coords[i, 1])
-        if r < min_radius:
-            i2 = i
-            min_radius = r
-    if i2 < 0 or min_radius == math.inf:
-        return empty  # all points collinear: no triangle
-    i2x = coords[i2, 0]
-    i2y = coords[i2, 1]
-    if _orient(i0x, i0y, i1x, i1y, i2x, i2y) < 0.0:
-        i1, i2 = i2, i1
-        i1x, i2x = i2x, i1x
-        i1y, i2y = i2y, i1y
-
-    dx = i1x - i0x
-    dy = i1y - i0y
-    ex = i2x - i0x
-    ey = i2y - i0y
-    bl = dx * dx + dy * dy
-    cl = ex * ex + ey * ey
-    d = 0.5 / (dx * ey - dy * ex)
-    ccx = i0x + (ey * bl - dy * cl) * d
-    ccy = i0y + (dx * cl - ex * bl) * d
-
-    dists = np.empty(n)
-    for i in range(n):
-        dists[i] = (coords[i, 0] - ccx) ** 2 + (coords[i, 1] - ccy) ** 2
-    ids = np.argsort(dists, kind="mergesort")
-
-    hull_start = i0
-    hull_next[i0] = i1
-    hull_prev[i2] = i1
-    hull_next[i1] = i2
-    hull_prev[i0] = i2
-    hull_next[i2] = i0
-    hull_prev[i1] = i0
-    hull_tri[i0] = 0
-    hull_tri[i1] = 1
-    hull_tri[i2] = 2
-    hull_hash[_hash_key(i0x, i0y, ccx, ccy, hash_size)] = i0
-    hull_hash[_hash_key(i1x, i1y, ccx, ccy, hash_size)] = i1
-    hull_hash[_hash_key(i2x, i2y, ccx, ccy, hash_size)] = i2
-    t_len = 0
-    _add_triangle(t_len, i0, i1, i2, -1, -1, -1, triangles, halfedges)
-    t_len += 3
-
-    xp = 0.0
-    yp = 0.0
-    for k in range(n):
-        i = ids[k]
-        x = coords[i, 0]
-        y = coords[i, 1]
-        if k > 0 and abs(x - xp) <= _EPSILON and abs(y - yp) <= _EPSILON:
-            continue  # near-duplicate point
-        xp = x
-        yp = y
-        if i == i0 or i == i1 or i == i2:
-            continue
-        start = 0
-        key = _hash_key(x, y, ccx, ccy, hash_size)
-        for j in range(hash_size):
-            start = hull_hash[(key + j) % hash_size]
-            if start != -1 and start != hull_next[start]:
-                break
-        start = hull_prev[start]
-        e = start
-        while True:
-            q = hull_next[e]
-            if _orient(x, y, coords[e, 0], coords[e, 1], coords[q, 0], coords[q, 1]) >= 0.0:
-                e = q
-                if e == start:
-                    e = -1
-                    break
-            else:
-                break
-        if e == -1:
-            continue  # likely a near-duplicate point
-        t = _add_triangle(t_len, e, i, hull_next[e], -1, -1, hull_tri[e], triangles, halfedges)
-        t_len += 3
-        hull_tri[i] = _legalize(t + 2, coords, triangles, halfedges, hull_tri, hull_prev, hull_start, stack)
-        hull_tri[e] = t
-        nn = hull_next[e]
-        while True:
-            q = hull_next[nn]
-            if _orient(x, y, coords[nn, 0], coords[nn, 1], coords[q, 0], coords[q, 1]) < 0.0:
-                t = _add_triangle(t_len, nn, i, q, hull_tri[i], -1, hull_tri[nn], triangles, halfedges)
-                t_len += 3
-                hull_tri[i] = _legalize(t + 2, coords, triangles, halfedges, hull_tri, hull_prev, hull_start, stack)
-                hull_next[nn] = nn  # removed from the hull
-                nn = q
-            else:
-                break
-        if e == start:
-            while True:
-                q = hull_prev[e]
-                if _orient(x, y, coords[q, 0], coords[q, 1], coords[e, 0], coords[e, 1]) < 0.0:
-                    t = _add_triangle(t_len, q, i, e, -1, hull_tri[e], hull_tri[q], triangles, halfedges)
-                    t_len += 3
-                    _legalize(t + 2, coords, triangles, halfedges, hull_tri, hull_prev, hull_start, stack)
-                    hull_tri[q] = t
-                    hull_next[e] = e
-                    e = q
-                else:
-                    break
-        hull_start = e
-        hull_prev[i] = e
-        hull_next[e] = i
-        hull_prev[nn] = i
-        hull_next[i] = nn
-        hull_hash[_hash_key(x, y, ccx, ccy, hash_size)] = i
-        hull_hash[_hash_key(coords[e, 0], coords[e, 1], ccx, ccy, hash_size)] = e
-    return triangles[:t_len].reshape(-1, 3).copy()
 
 
 # --------------------------------------------------------------------------- incremental insertion (BRIO)
@@ -740,17 +454,25 @@ def _half(c, gidx, m, side, tol):
     return tri, he, nt, status, safe, in_s, vt, out
 
 
-@numba.njit(cache=True, inline="always")
-def _local(g, sorted_ids):
-    """Row of global id g in the sorted array, or -1."""
-    lo = 0; hi = sorted_ids.shape[0]
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if sorted_ids[mid] < g:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo if lo < sorted_ids.shape[0] and sorted_ids[lo] == g else -1
+@numba.njit(cache=True, nogil=True)
+def _in_safe_half(c, g, tri, he, safe, vt, ga, gb, gd, px, py, max_steps):
+    """(inside, ok): does (px, py) lie in a safe triangle of one half (rows ``g``, sorted global ids)?
+
+    The walk starts at a triangle of the first of the global vertices ga, gb, gd in that half.
+    ok is False when none is in the half or the walk fails.
+    """
+    start = -1
+    for v in (ga, gb, gd):
+        row = np.searchsorted(g, v)
+        if row < g.shape[0] and g[row] == v:
+            start = vt[row]
+            break
+    if start < 0:
+        return False, False
+    u = _locate(c, tri, he, g.shape[0], px, py, start, max_steps)
+    if u < 0:
+        return False, False
+    return (not _is_infinite(tri, u, g.shape[0])) and safe[u], True
 
 
 @numba.njit(cache=True, nogil=True)
@@ -778,33 +500,12 @@ def _stitch(c, cA, gA, triA, heA, safeA, vtA, cB, gB, triB, heB, safeB, vtB, gS,
         ga = gS[a]; gb = gS[b]; gd = gS[d]
         px = (c[ga, 0] + c[gb, 0] + c[gd, 0]) / 3.0
         py = (c[ga, 1] + c[gb, 1] + c[gd, 1]) / 3.0
-        inside = False
         if px < m:
-            start = -1
-            for g in (ga, gb, gd):
-                row = _local(g, gA)
-                if row >= 0:
-                    start = vtA[row]
-                    break
-            if start < 0:
-                return out[:0], 0, False
-            u = _locate(cA, triA, heA, gA.shape[0], px, py, start, max_steps)
-            if u < 0:
-                return out[:0], 0, False
-            inside = (not _is_infinite(triA, u, gA.shape[0])) and safeA[u]
+            inside, ok = _in_safe_half(cA, gA, triA, heA, safeA, vtA, ga, gb, gd, px, py, max_steps)
         else:
-            start = -1
-            for g in (ga, gb, gd):
-                row = _local(g, gB)
-                if row >= 0:
-                    start = vtB[row]
-                    break
-            if start < 0:
-                return out[:0], 0, False
-            u = _locate(cB, triB, heB, gB.shape[0], px, py, start, max_steps)
-            if u < 0:
-                return out[:0], 0, False
-            inside = (not _is_infinite(triB, u, gB.shape[0])) and safeB[u]
+            inside, ok = _in_safe_half(cB, gB, triB, heB, safeB, vtB, ga, gb, gd, px, py, max_steps)
+        if not ok:
+            return out[:0], 0, False
         if not inside:
             out[k, 0] = ga; out[k, 1] = gb; out[k, 2] = gd
             k += 1
@@ -872,9 +573,19 @@ def _triangulate_threads(pts: NDArray[np.float64], threads: int) -> NDArray[np.i
 
 
 def _triangulate_any(pts: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Incremental insertion; Delaunator's sweep if it reports a failure."""
+    """Incremental insertion; qhull (scipy) if it reports a failure."""
     tri, flips = _triangulate_incremental(pts)
-    return tri if flips >= 0 else _triangulate(pts)
+    return tri if flips >= 0 else _triangulate_qhull(pts)
+
+
+def _triangulate_qhull(pts: NDArray[np.float64]) -> NDArray[np.int64]:
+    """``scipy.spatial.Delaunay`` (qhull, exact-enough and slower): the fallback; empty if degenerate."""
+    from scipy.spatial import Delaunay, QhullError
+
+    try:
+        return Delaunay(pts).simplices.astype(np.int64)
+    except (QhullError, ValueError):
+        return np.empty((0, 3), dtype=np.int64)
 
 
 def view_sphere_triangles(directions: NDArray[np.float64], threads: int = 1) -> NDArray[np.int64]:

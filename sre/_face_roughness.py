@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
+
+from ._numba import numba
 
 __all__ = ["face_roughness_kernel"]
 

@@ -6,34 +6,72 @@ included). Points are bucketed in cubic cells of edge r and sorted by cell key
 3 x 3 x 3 neighbourhood of a cell is 9 contiguous runs of the sorted points (found by a
 binary search in each neighbouring column). The distance test is exact, so the result
 equals the k-d-tree pair sum of the reference path up to floating-point summation order.
-Two kernels: on one thread each pair is tested once (a cell meets only the cells after it
-in key order: half the tests); on several, cells are processed in parallel
-(``numba.prange``), each point accumulating its own full neighbourhood.
+Each pair is tested once (a cell meets only the cells after it in key order: half the
+tests), on the calling thread with the GIL released: the pipeline runs it beside the
+centroid mesh.
 """
 
 from __future__ import annotations
 
-import os
-from contextlib import contextmanager
-from typing import Iterator
-
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["radius_sum", "numba_threads"]
+from ._numba import numba
 
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    # OpenMP (libgomp) is thread-safe for calls from several threads at once, unlike
-    # 'workqueue'; numba's TBB layer needs a newer TBB than open3d's wheel ships.
-    numba.config.THREADING_LAYER = "omp"
+__all__ = ["radius_sum"]
+
+#: Largest (i, j) column table of the cell grid (two int64 arrays of this length).
+_MAX_COLUMNS = 16_000_000
 
 
+def _kd_tree_sum(p: NDArray[np.float64], v: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(p).query_pairs(radius, output_type="ndarray")
+    acc = v.copy()
+    if len(pairs):
+        i, j = pairs[:, 0], pairs[:, 1]
+        for axis in range(v.shape[1]):
+            acc[:, axis] += np.bincount(i, weights=v[j, axis], minlength=len(acc))
+            acc[:, axis] += np.bincount(j, weights=v[i, axis], minlength=len(acc))
+    return acc
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _lower_bound_k(cell_k: NDArray[np.int64], lo: int, hi: int, k: int) -> int:
+    """First index in [lo, hi) with cell_k >= k (cell_k ascending there)."""
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if cell_k[mid] < k:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _add_run(cell_k: NDArray[np.int64], cell_start: NDArray[np.int64], col_start: NDArray[np.int64], col: int, ck: int,
+             run_lo: NDArray[np.int64], run_hi: NDArray[np.int64], n_runs: int) -> int:
+    """Append the points of cells k - 1 .. k + 1 of column ``col`` (one contiguous run) if any; new run count."""
+    c0 = col_start[col]
+    c1 = col_start[col + 1]
+    if c1 <= c0:
+        return n_runs
+    first = _lower_bound_k(cell_k, c0, c1, ck - 1)
+    last = _lower_bound_k(cell_k, first, c1, ck + 2)
+    if last > first:
+        run_lo[n_runs] = cell_start[first]
+        run_hi[n_runs] = cell_start[last]
+        n_runs += 1
+    return n_runs
+
+
+# 'reassoc' lets LLVM vectorise the three running sums; the distance test itself is exact.
 @numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
-def _sum3_pairs(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.float64], vx: NDArray[np.float64],
+def _sum3(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.float64], vx: NDArray[np.float64],
                 vy: NDArray[np.float64], vz: NDArray[np.float64], r2: float, cell_start: NDArray[np.int64],
                 cell_ijk: NDArray[np.int64], col_start: NDArray[np.int64], n_i: int, n_j: int) -> NDArray[np.float64]:
-    """One thread, each pair once: a cell meets the cells after it in key order (half the distance tests)."""
+    """Sums of three value columns over (x, y, z) points sorted by cell; each pair tested once."""
     n = x.shape[0]
     ox = vx.copy()  # every point counts itself
     oy = vy.copy()
@@ -58,17 +96,7 @@ def _sum3_pairs(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.fl
             nj = cj + (1 if q == 0 else q - 2)
             if ni >= n_i or nj < 0 or nj >= n_j:
                 continue
-            col = ni * n_j + nj
-            c0 = col_start[col]
-            c1 = col_start[col + 1]
-            if c1 <= c0:
-                continue
-            first = _lower_bound_k(cell_k, c0, c1, ck - 1)
-            last = _lower_bound_k(cell_k, first, c1, ck + 2)
-            if last > first:
-                run_lo[n_runs] = cell_start[first]
-                run_hi[n_runs] = cell_start[last]
-                n_runs += 1
+            n_runs = _add_run(cell_k, cell_start, col_start, ni * n_j + nj, ck, run_lo, run_hi, n_runs)
         for i in range(cell_start[c], a1):
             px = x[i]
             py = y[i]
@@ -101,84 +129,6 @@ def _sum3_pairs(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.fl
         out[i, 0] = ox[i]
         out[i, 1] = oy[i]
         out[i, 2] = oz[i]
-    return out
-
-
-#: Largest (i, j) column table of the cell grid (two int64 arrays of this length).
-_MAX_COLUMNS = 16_000_000
-
-
-def _kd_tree_sum(p: NDArray[np.float64], v: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
-    from scipy.spatial import cKDTree
-
-    pairs = cKDTree(p).query_pairs(radius, output_type="ndarray")
-    acc = v.copy()
-    if len(pairs):
-        i, j = pairs[:, 0], pairs[:, 1]
-        for axis in range(v.shape[1]):
-            acc[:, axis] += np.bincount(i, weights=v[j, axis], minlength=len(acc))
-            acc[:, axis] += np.bincount(j, weights=v[i, axis], minlength=len(acc))
-    return acc
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _lower_bound_k(cell_k: NDArray[np.int64], lo: int, hi: int, k: int) -> int:
-    """First index in [lo, hi) with cell_k >= k (cell_k ascending there)."""
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if cell_k[mid] < k:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-# 'reassoc' lets LLVM vectorise the three running sums; the distance test itself is exact.
-@numba.njit(cache=True, parallel=True, nogil=True, fastmath={"reassoc", "contract"})
-def _sum3(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.float64], vx: NDArray[np.float64],
-          vy: NDArray[np.float64], vz: NDArray[np.float64], r2: float, cell_start: NDArray[np.int64],
-          cell_ijk: NDArray[np.int64], col_start: NDArray[np.int64], n_i: int, n_j: int) -> NDArray[np.float64]:
-    out = np.empty((x.shape[0], 3))
-    cell_k = np.ascontiguousarray(cell_ijk[:, 2])
-    for c in numba.prange(cell_ijk.shape[0]):
-        ci = cell_ijk[c, 0]
-        cj = cell_ijk[c, 1]
-        ck = cell_ijk[c, 2]
-        run_lo = np.empty(9, dtype=np.int64)
-        run_hi = np.empty(9, dtype=np.int64)
-        n_runs = 0
-        for ni in range(max(ci - 1, 0), min(ci + 1, n_i - 1) + 1):
-            for nj in range(max(cj - 1, 0), min(cj + 1, n_j - 1) + 1):
-                col = ni * n_j + nj
-                c0 = col_start[col]
-                c1 = col_start[col + 1]
-                if c1 <= c0:
-                    continue
-                first = _lower_bound_k(cell_k, c0, c1, ck - 1)
-                last = _lower_bound_k(cell_k, first, c1, ck + 2)
-                if last > first:
-                    run_lo[n_runs] = cell_start[first]
-                    run_hi[n_runs] = cell_start[last]
-                    n_runs += 1
-        for i in range(cell_start[c], cell_start[c + 1]):
-            px = x[i]
-            py = y[i]
-            pz = z[i]
-            sx = 0.0
-            sy = 0.0
-            sz = 0.0
-            for q in range(n_runs):
-                for j in range(run_lo[q], run_hi[q]):
-                    dx = x[j] - px
-                    dy = y[j] - py
-                    dz = z[j] - pz
-                    w = 1.0 if dx * dx + dy * dy + dz * dz <= r2 else 0.0
-                    sx += w * vx[j]
-                    sy += w * vy[j]
-                    sz += w * vz[j]
-            out[i, 0] = sx
-            out[i, 1] = sy
-            out[i, 2] = sz
     return out
 
 
@@ -255,32 +205,15 @@ def _bucket(p: NDArray[np.float64], cell: float):
     return order, cell_start, cell_ijk, col_start, n_i, n_j
 
 
-@contextmanager
-def numba_threads(n: int | None) -> Iterator[None]:
-    """Run numba's parallel loops of the calling thread on at most ``n`` threads (thread-local; None: all)."""
-    if n is None:
-        yield
-        return
-    before = numba.get_num_threads()
-    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
-    try:
-        yield
-    finally:
-        numba.set_num_threads(before)
-
-
-def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius: float,
-               threads: int | None = None) -> NDArray[np.float64]:
+def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
     """Sum of ``values`` (N, k) over the points within ``radius`` [m] of each point (N, 3), itself included.
 
-    ``threads``: 1 sums each pair once on the calling thread; None (numba's default) or >= 2
-    visits every point's neighbourhood in parallel. The two agree to rounding (about 1e-15
-    relative); each is deterministic.
+    One thread, with the GIL released (the pipeline runs it beside the centroid mesh); deterministic.
     """
     p = np.ascontiguousarray(points, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
     if v.ndim == 1:
-        return radius_sum(p, v[:, None], radius, threads)[:, 0]
+        return radius_sum(p, v[:, None], radius)[:, 0]
     if len(p) == 0:
         return np.zeros_like(v)
     lo, hi = _bounds(p)
@@ -295,11 +228,6 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
     out = np.empty((len(p), k))
     for g in range(0, k, 3):  # three value columns per pass
         cols = [np.ascontiguousarray(vs[:, g + q]) if g + q < k else np.zeros(len(p)) for q in range(3)]
-        args = (*xyz, *cols, radius * radius, cell_start, cell_ijk, col_start, int(n_i), int(n_j))
-        if threads == 1:
-            part = _sum3_pairs(*args)
-        else:
-            with numba_threads(threads):
-                part = _sum3(*args)
+        part = _sum3(*xyz, *cols, radius * radius, cell_start, cell_ijk, col_start, int(n_i), int(n_j))
         out[order, g:min(g + 3, k)] = part[:, :min(3, k - g)]
     return out

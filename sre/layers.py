@@ -645,7 +645,7 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
 
 @lru_cache(maxsize=1)
 def _sampler() -> Any:
-    import numba  # imported (and the kernel compiled, or loaded from numba's cache) on first use
+    from ._numba import numba  # imported (and the kernel compiled, or loaded from numba's cache) on first use
 
     return numba.njit(cache=True, nogil=True)(_sample_cells_py)
 

@@ -247,8 +247,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
             normal_raw, area, centroid = geo.normal, geo.area, geo.centroid
         c_meshes = pool.submit(centroid_mesh, centroid)
         with clock.stage("slope"):
-            # on this thread only (each pair once), while the centroid mesh runs on the others
-            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, threads=1)
+            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation)
             slope = slope_deg(normal)
         if spec is not None:
             with clock.stage("layers"):

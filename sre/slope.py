@@ -25,8 +25,7 @@ __all__ = ["smooth_normals", "slope_deg"]
 
 
 def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64], areas: NDArray[np.float64],
-                   radius: float, implementation: Literal["fast", "reference"] = "fast",
-                   threads: int | None = None) -> NDArray[np.float64]:
+                   radius: float, implementation: Literal["fast", "reference"] = "fast") -> NDArray[np.float64]:
     """Unit area-weighted mean of the normals of the faces within ``radius`` [m] of each face's centroid.
 
     Parameters
@@ -42,8 +41,6 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
     implementation : {'fast', 'reference'}
         'fast': cell-bucketed sums in numba (:mod:`sre._neighbourhood`); 'reference': k-d tree
         pairs. Same neighbourhoods; sums differ only in floating-point order.
-    threads : int, optional
-        Threads for the fast path's sums (None: numba's default); the result does not depend on it.
     """
     if radius <= 0 or len(centroids) == 0:
         return np.array(normals, dtype=np.float64, copy=True)
@@ -51,7 +48,7 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
     if implementation == "fast":
         from ._neighbourhood import radius_sum  # numba: imported (and compiled) on first use
 
-        acc = radius_sum(centroids, weighted, radius, threads)
+        acc = radius_sum(centroids, weighted, radius)
     elif implementation == "reference":
         from ._neighbourhood import _kd_tree_sum
 

@@ -157,8 +157,8 @@ def _assert_triangulates_hull(pts, tri, exact=True):
 
 
 @pytest.mark.parametrize("case", ["grid", "rotated_grid", "circle", "rings", "collinear_rows"])
-def test_incremental_and_sweep_triangulate_degenerate_point_sets(case):
-    from sre._delaunay import _triangulate, _triangulate_incremental
+def test_incremental_triangulates_degenerate_point_sets(case):
+    from sre._delaunay import _triangulate_incremental
 
     rng = np.random.default_rng(3)
     if case == "grid":
@@ -180,7 +180,6 @@ def test_incremental_and_sweep_triangulate_degenerate_point_sets(case):
     assert flips >= 0
     exact = case in ("grid", "collinear_rows")
     _assert_triangulates_hull(pts, tri, exact)
-    _assert_triangulates_hull(pts, _triangulate(np.ascontiguousarray(pts)), exact)
     if case == "rings":  # Delaunay: no point strictly inside a triangle's circumcircle (up to rounding)
         from scipy.spatial import cKDTree
 
@@ -221,7 +220,7 @@ def test_two_thread_triangulation_equals_one_thread(case, monkeypatch):
     assert len(two) == len(one) and _canon(two) == _canon(one)
 
 
-def test_sweep_fallback_gives_the_same_triangulation(monkeypatch):
+def test_qhull_fallback_gives_the_same_triangulation(monkeypatch):
     import sre._delaunay as dl
 
     p = np.random.default_rng(4).uniform(-1, 1, (3000, 2))
