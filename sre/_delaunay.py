@@ -71,9 +71,12 @@ def _ccw(ax, ay, bx, by, cx, cy):
 
 @numba.njit(cache=True, inline="always")
 def _incircle(ax, ay, bx, by, cx, cy, dx, dy):
-    adx = ax - dx; ady = ay - dy
-    bdx = bx - dx; bdy = by - dy
-    cdx = cx - dx; cdy = cy - dy
+    adx = ax - dx
+    ady = ay - dy
+    bdx = bx - dx
+    bdy = by - dy
+    cdx = cx - dx
+    cdy = cy - dy
     ad = adx * adx + ady * ady
     bd = bdx * bdx + bdy * bdy
     cd = cdx * cdx + cdy * cdy
@@ -125,7 +128,10 @@ def _mix(i):
 def _brio_order(c):
     """Biased randomised insertion order: rounds of about doubling size, each along a Hilbert curve."""
     n = c.shape[0]
-    lo_x = c[:, 0].min(); hi_x = c[:, 0].max(); lo_y = c[:, 1].min(); hi_y = c[:, 1].max()
+    lo_x = c[:, 0].min()
+    hi_x = c[:, 0].max()
+    lo_y = c[:, 1].min()
+    hi_y = c[:, 1].max()
     g = max(1, int(math.sqrt(n / 2.0)))
     k = 0
     while (1 << k) < g:
@@ -134,28 +140,35 @@ def _brio_order(c):
     rank = np.full(g * g, -1, dtype=np.int64)
     cnt = 0
     for d in range(G * G):  # Hilbert curve index -> (x, y)
-        t = d; x = 0; y = 0; s = 1
+        t = d
+        x = 0
+        y = 0
+        s = 1
         while s < G:
             rx = 1 & (t // 2)
             ry = 1 & (t ^ rx)
             if ry == 0:
                 if rx == 1:
-                    x = s - 1 - x; y = s - 1 - y
+                    x = s - 1 - x
+                    y = s - 1 - y
                 x, y = y, x
-            x += s * rx; y += s * ry
+            x += s * rx
+            y += s * ry
             t //= 4
             s *= 2
         if x < g and y < g:
             rank[y * g + x] = cnt
             cnt += 1
-    sx = g / max(hi_x - lo_x, 1e-300); sy = g / max(hi_y - lo_y, 1e-300)
+    sx = g / max(hi_x - lo_x, 1e-300)
+    sy = g / max(hi_y - lo_y, 1e-300)
     key = np.empty(n, dtype=np.int64)
     n_rounds = 1
     while (1 << n_rounds) < n:
         n_rounds += 1
     rnd = np.empty(n, dtype=np.int64)
     for i in range(n):
-        cx = min(int((c[i, 0] - lo_x) * sx), g - 1); cy = min(int((c[i, 1] - lo_y) * sy), g - 1)
+        cx = min(int((c[i, 0] - lo_x) * sx), g - 1)
+        cy = min(int((c[i, 1] - lo_y) * sy), g - 1)
         key[i] = rank[cy * g + cx]
         z = _mix(i)
         r = 0  # rounds from the end: 0 with probability 1/2, 1 with 1/4, ...
@@ -403,9 +416,12 @@ def _circle(c, gidx, a, b, d):
         i1, i2 = i2, i1
     if gidx[i0] > gidx[i1]:
         i0, i1 = i1, i0
-    ax = c[i0, 0]; ay = c[i0, 1]
-    bx = c[i1, 0] - ax; by = c[i1, 1] - ay
-    cx = c[i2, 0] - ax; cy = c[i2, 1] - ay
+    ax = c[i0, 0]
+    ay = c[i0, 1]
+    bx = c[i1, 0] - ax
+    by = c[i1, 1] - ay
+    cx = c[i2, 0] - ax
+    cy = c[i2, 1] - ay
     den = 2.0 * (bx * cy - by * cx)
     if den == 0.0:
         return 0.0, math.inf
@@ -430,26 +446,34 @@ def _half(c, gidx, m, side, tol):
     n_safe = 0
     limit = m - tol if side < 0 else m + tol
     for t in range(nt):
-        a = tri[3 * t]; b = tri[3 * t + 1]; d = tri[3 * t + 2]
+        a = tri[3 * t]
+        b = tri[3 * t + 1]
+        d = tri[3 * t + 2]
         if a == inf or b == inf or d == inf:
             for v in (a, b, d):
                 if v != inf:
                     in_s[v] = True
                     vt[v] = t
             continue
-        vt[a] = t; vt[b] = t; vt[d] = t
+        vt[a] = t
+        vt[b] = t
+        vt[d] = t
         cx, r = _circle(c, gidx, a, b, d)
         gap = (limit - cx) if side < 0 else (cx - limit)
         if gap > r:
             safe[t] = True
             n_safe += 1
         else:
-            in_s[a] = True; in_s[b] = True; in_s[d] = True
+            in_s[a] = True
+            in_s[b] = True
+            in_s[d] = True
     out = np.empty((n_safe, 3), dtype=np.int64)
     k = 0
     for t in range(nt):
         if safe[t]:
-            out[k, 0] = gidx[tri[3 * t]]; out[k, 1] = gidx[tri[3 * t + 1]]; out[k, 2] = gidx[tri[3 * t + 2]]
+            out[k, 0] = gidx[tri[3 * t]]
+            out[k, 1] = gidx[tri[3 * t + 1]]
+            out[k, 2] = gidx[tri[3 * t + 2]]
             k += 1
     return tri, he, nt, status, safe, in_s, vt, out
 
@@ -490,14 +514,18 @@ def _stitch(c, cA, gA, triA, heA, safeA, vtA, cB, gB, triB, heB, safeB, vtB, gS,
     hull = 0
     max_steps = 4 * (gA.shape[0] + gB.shape[0]) + 64
     for t in range(ntS):
-        a = triS[3 * t]; b = triS[3 * t + 1]; d = triS[3 * t + 2]
+        a = triS[3 * t]
+        b = triS[3 * t + 1]
+        d = triS[3 * t + 2]
         if a == nS or b == nS or d == nS:
             hull += 1
             continue
         cx, r = _circle(cS, gS, a, b, d)
         if (m - tol) - cx > r or cx - (m + tol) > r:
             continue  # would be safe: inside U
-        ga = gS[a]; gb = gS[b]; gd = gS[d]
+        ga = gS[a]
+        gb = gS[b]
+        gd = gS[d]
         px = (c[ga, 0] + c[gb, 0] + c[gd, 0]) / 3.0
         py = (c[ga, 1] + c[gb, 1] + c[gd, 1]) / 3.0
         if px < m:
@@ -507,7 +535,9 @@ def _stitch(c, cA, gA, triA, heA, safeA, vtA, cB, gB, triB, heB, safeB, vtB, gS,
         if not ok:
             return out[:0], 0, False
         if not inside:
-            out[k, 0] = ga; out[k, 1] = gb; out[k, 2] = gd
+            out[k, 0] = ga
+            out[k, 1] = gb
+            out[k, 2] = gd
             k += 1
     return out[:k], hull, True
 
