@@ -260,21 +260,29 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         with clock.stage("roughness"):
             rough, rough_paper = face_roughness(normal, c_mesh.faces, p.implementation)
         fov, plane, modes = planes.result()
-    recommended = next((m.name for m in modes if m.feasible), None)
-    result = Analysis(
-        params=p, robot=rob, base_pose=T_wb, sensor_to_base=T_bs, sensor_pose=T_ws, heading=T_wh,
-        direction=float(np.arctan2(T_wh[1, 0], T_wh[0, 0])), sensor_origin=origin, counts=counts, voxel=vox,
-        mesh=mesh, face_normal_raw=normal_raw, face_normal=normal, face_area_m2=area, face_centroid=centroid,
-        face_slope_deg=slope, centroid_mesh=c_mesh, centroid_vertex_face=np.arange(len(centroid), dtype=np.int64),
-        face_roughness=rough, face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=modes,
-        recommended_mode=recommended)
-    if staged is not None:
-        with clock.stage("layers"):
-            lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper)
-            result.grid, result.layers = lr.grid, lr.layers
-    clock.ms["total"] = (time.perf_counter() - t_start) * 1e3
+        recommended = next((m.name for m in modes if m.feasible), None)
+        result = Analysis(
+            params=p, robot=rob, base_pose=T_wb, sensor_to_base=T_bs, sensor_pose=T_ws, heading=T_wh,
+            direction=float(np.arctan2(T_wh[1, 0], T_wh[0, 0])), sensor_origin=origin, counts=counts, voxel=vox,
+            mesh=mesh, face_normal_raw=normal_raw, face_normal=normal, face_area_m2=area, face_centroid=centroid,
+            face_slope_deg=slope, centroid_mesh=c_mesh,
+            centroid_vertex_face=np.arange(len(centroid), dtype=np.int64), face_roughness=rough,
+            face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=modes, recommended_mode=recommended)
+
+        def report() -> dict[str, Any]:
+            with clock.stage("report"):
+                return build_report(result)
+
+        # The report needs no layer: it is built beside the roughness layers (on the timings so far;
+        # its timings are completed below).
+        result.timings_ms = dict(clock.ms)
+        reports = pool.submit(report)
+        if staged is not None:
+            with clock.stage("layers"):
+                lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper)
+                result.grid, result.layers = lr.grid, lr.layers
+        clock.ms["total"] = (time.perf_counter() - t_start) * 1e3
+        result.report = reports.result()
     result.timings_ms = clock.ms
-    with clock.stage("report"):
-        result.report = build_report(result)
-    result.report["timings_ms"]["report"] = round(clock.ms["report"], 3)
+    result.report["timings_ms"] = {k: round(v, 3) for k, v in clock.ms.items()}
     return result
