@@ -543,7 +543,10 @@ def _stitch(c, cA, gA, triA, heA, safeA, vtA, cB, gB, triB, heB, safeB, vtB, gS,
 
 
 def _triangulate_split(c: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Delaunay triangles of (N, 2) points on two threads (see the module docstring); same result as serial."""
+    """Delaunay triangles of (N, 2) points on two threads (see the module docstring).
+
+    The same triangles as one thread in general position, in another order.
+    """
     n = len(c)
     x = c[:, 0]
     m = float(np.partition(x, n // 2)[n // 2])

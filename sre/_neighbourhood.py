@@ -148,13 +148,14 @@ def _bounds(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.flo
 
 
 @numba.njit(cache=True, nogil=True)
-def _bucket(p: NDArray[np.float64], cell: float):
+def _bucket(p: NDArray[np.float64], lo: NDArray[np.float64], cell: float):
     """Sort points by cell key (stable): counting sort by (i, j) column, then by k within a column.
+
+    ``lo`` (3,) is the points' per-axis minimum (:func:`_bounds`), ``cell`` the cell edge [m].
 
     Returns (order, cell_start, cell_ijk, col_start, n_i, n_j).
     """
     n = p.shape[0]
-    lo = _bounds(p)[0]
     ijk = np.empty((n, 3), dtype=np.int64)
     span = np.zeros(3, dtype=np.int64)
     for t in range(n):
@@ -220,7 +221,7 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
     extent = np.floor((hi - lo) / radius) + 1
     if extent[0] * extent[1] > _MAX_COLUMNS:  # a sparse cloud kilometres wide: k-d tree pairs instead
         return _kd_tree_sum(p, v, radius)
-    order, cell_start, cell_ijk, col_start, n_i, n_j = _bucket(p, float(radius))
+    order, cell_start, cell_ijk, col_start, n_i, n_j = _bucket(p, lo, float(radius))
     ps = p[order]
     xyz = [np.ascontiguousarray(ps[:, q]) for q in range(3)]
     k = v.shape[1]

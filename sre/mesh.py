@@ -122,8 +122,8 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     refine : (max_area, max_edge, rule), optional
         Also apply :func:`refine_faces` (in the same pass on the fast path).
     threads : int
-        Threads for the fast path's triangulation (>= 2: two halves at once, same faces up to
-        ties) and face pass.
+        Threads for the fast path's triangulation (>= 2: two halves at once, the same faces up
+        to ties). The face pass always uses numba's threads.
 
     Returns
     -------

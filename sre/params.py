@@ -36,7 +36,7 @@ class Params:
     threads: int = _p(
         2, "", "-", "Threads for independent stages (the virtual plane and ellipses beside the mesh, the centroid "
         "mesh beside the normal averaging; >= 3: also two halves of each triangulation at once); 1 = one after the "
-        "other. Results do not depend on it.")
+        "other. 1 and 2 give identical results; >= 3 the same up to equally valid diagonals at exact ties.")
     # §0 / §1: range filter and voxel filter
     r_min: float = _p(0.1, "m", "§0", "Drop points nearer than this to the sensor origin.")
     r_max: float = _p(100.0, "m", "§0", "Drop points farther than this from the sensor origin.")

@@ -234,8 +234,9 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
     # most numpy / scipy work release the GIL), and the layers that need no roughness are
     # rasterised while the centroid mesh is still being built. With threads >= 3 each mesh
-    # also triangulates two halves at once (the spare threads). Results do not depend on
-    # `threads`. Each stage's time is its own wall time.
+    # also triangulates two halves at once (the spare threads). threads 1 and 2 give identical
+    # results; >= 3 the same up to which of two equally valid diagonals is taken at exact ties.
+    # Each stage's time is its own wall time.
     staged = None
     with (ThreadPoolExecutor(max_workers=p.threads - 1, thread_name_prefix="sre") if p.threads > 1
           else _InlineExecutor()) as pool:
