@@ -28,7 +28,7 @@ def _p(default: Any, unit: str, spec: str, doc: str) -> Any:
 
 @dataclass(frozen=True, slots=True)
 class Params:
-    """Analysis parameters (SPEC §0-7). Lengths in metres, angles in degrees where named ``_deg``."""
+    """Analysis parameters (SPEC §0-7; §9 for terrain maps). Metres; degrees where named ``_deg``."""
 
     implementation: Literal["fast", "reference"] = _p(
         "fast", "", "-", "'fast': numba Delaunay (incremental insertion) and cell-bucketed sums; 'reference': qhull "
@@ -73,17 +73,36 @@ class Params:
     safety_margin: float = _p(0.1, "m", "§7", "Radius δ of the safety disc around each projected point (Eq. 20).")
     max_ground_gap: float = _p(0.3, "m", "§7", "Largest G_score of a supported placement.")
     max_step: float = _p(0.3, "m", "§7", "Largest ground height change from the robot's own ground to a seed placement.")
+    # §9: successive scans fused into a terrain map (sre.mapping); the one-scan analysis ignores them
+    range_noise: float = _p(
+        0.03, "m", "§9", "Range noise sigma_r of the sensor (1 sigma) in the height variance of a map observation.")
+    angular_noise_deg: float = _p(
+        0.1, "deg", "§9", "Angular noise sigma_a of the sensor's beams (1 sigma) in the height variance of a map "
+        "observation.")
+    height_process_noise: float = _p(
+        1e-4, "m^2/s", "§9", "Process noise q: a fused height's variance grows by q per second since it was last "
+        "seen, so that old heights can yield.")
+    change_gate: float = _p(
+        3.0, "sigma", "§9", "An observation farther than this many sigma (sqrt(var_map + var_obs)) from the fused "
+        "height replaces the cell's state instead of being averaged with it.")
+    ray_clear_margin: float = _p(
+        0.1, "m", "§9", "A ray of the newest scan that passes a cell this far below its fused height (or through "
+        "its overhead content) shows the surface is gone.")
+    ray_end_margin: float = _p(
+        0.3, "m", "§9", "The last part of each ray before its return never clears a cell (noise at the hit).")
 
     def __post_init__(self) -> None:
         positive = ["voxel_size", "alpha", "max_face_area", "l_box", "plane_cell",
-                    "visibility_cone_deg", "r_max"]
+                    "visibility_cone_deg", "r_max", "change_gate"]
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool)
                     and math.isfinite(value) and value > 0):
                 raise InvalidParameterError(f"`{name}` must be a finite number > 0, got {value!r}", field=name)
         non_negative = ["r_min", "normal_radius", "d_box", "safety_margin", "max_ground_gap",
-                        "max_step", "fov_deg", "head_tilt_range_deg", "visibility_tolerance"]
+                        "max_step", "fov_deg", "head_tilt_range_deg", "visibility_tolerance",
+                        "range_noise", "angular_noise_deg", "height_process_noise", "ray_clear_margin",
+                        "ray_end_margin"]
         for name in non_negative:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool)
