@@ -127,7 +127,7 @@ from .robot import Mode, RobotProfile
 __all__ = [
     "LAYER_NAMES_BASE", "LAYER_UNITS", "GridSpec", "LayerResult", "StagedLayers", "compute_layers", "prepare_layers",
     "grid_metadata", "layer_names", "footprint_kernels", "world_to_cell", "cell_to_world", "yaw_bin_centers",
-    "yaw_to_bin", "UNKNOWN_MODE",
+    "yaw_to_bin", "UNKNOWN_MODE", "mode_layers", "step_layer",
 ]
 
 LAYER_NAMES_BASE = ("elevation", "slope_deg", "slope_max_deg", "roughness", "roughness_paper", "step",
@@ -140,6 +140,8 @@ LAYER_UNITS: dict[str, str] = {
     "mode": "mode index (255 none)", "feasible": "0/1", "cost/": "0..1 (1 lethal)",
 }
 """Unit or range of each layer; ``feasible`` and ``cost/`` stand for the per-mode layers."""
+
+_BASE_FLOAT_LAYERS = ("elevation", "slope_deg", "slope_max_deg", "roughness", "roughness_paper", "step", "clearance")
 
 UNKNOWN_MODE = 255
 """Value of the ``mode`` layer where no mode can stand (unknown or lethal for all)."""
@@ -331,6 +333,9 @@ class LayerResult:
 
     grid: dict[str, Any]
     layers: dict[str, NDArray[Any]]
+    terms: dict[str, NDArray[Any]] = field(default_factory=dict, repr=False)
+    """In-cell terms of ``step`` (rows, cols) float32: ``relief`` (b) and ``rise`` (c) [m], NaN where
+    unknown. Not layers: a terrain map (:mod:`sre.mapping`) keeps them to recompute ``step``."""
 
 
 # --------------------------------------------------------------------------- grid geometry
@@ -502,6 +507,79 @@ def footprint_kernels(mode: Mode, resolution: float, yaw_bins: int, inflation: f
 
 def _erode(ok: NDArray[np.bool_], kernels: NDArray[np.bool_]) -> NDArray[np.bool_]:
     """``out[k, i, j]`` = all ``ok`` under ``kernels[k]`` centred at (i, j); outside the grid is not ok.
+
+    Each kernel row is cut into runs of consecutive covered cells (an ellipse has one per row);
+    a run is free when the prefix sums of the not-ok mask along the row do not change over it,
+    so every test is an exact integer difference (one numba pass; :func:`_erode_fft` is the
+    reference, equal on every input).
+    """
+    n, hh, _ = kernels.shape
+    h = hh // 2
+    rows, cols = ok.shape
+    n_uniq, inverse, start, run_di, run_lo, run_hi = _kernel_runs(np.ascontiguousarray(kernels, dtype=np.bool_).tobytes(),
+                                                                  kernels.shape)
+    bad = np.pad(~ok, h, constant_values=True)
+    cs = np.zeros((bad.shape[0], bad.shape[1] + 1), dtype=np.int32)
+    np.cumsum(bad, axis=1, dtype=np.int32, out=cs[:, 1:])
+    free = np.empty((n_uniq, rows, cols), dtype=np.bool_)
+    _run_eroder()(cs, start, run_di, run_lo, run_hi, free)
+    return free[inverse]
+
+
+@lru_cache(maxsize=64)
+def _kernel_runs(kernel_bytes: bytes, shape: tuple[int, int, int]) -> tuple[int, NDArray[np.intp], NDArray[np.int64],
+                                                                             NDArray[np.int64], NDArray[np.int64],
+                                                                             NDArray[np.int64]]:
+    """The distinct kernels of a (n, 2h+1, 2h+1) stack as runs: (count, kernel of each yaw bin, run offsets per
+    kernel, and per run its row and first / last column in the kernel)."""
+    n, hh, _ = shape
+    h = hh // 2
+    kernels = np.frombuffer(kernel_bytes, dtype=np.bool_).reshape(shape)
+    uniq, inverse = np.unique(kernels.reshape(n, -1), axis=0, return_inverse=True)
+    uniq = uniq.reshape(-1, hh, hh)
+    start, run_di, run_lo, run_hi = [0], [], [], []
+    for k in uniq:
+        # Runs by row, the centre row first and then outwards.
+        for di in sorted(range(hh), key=lambda d: abs(d - h)):
+            row = np.flatnonzero(k[di])
+            if row.size:
+                cut = np.flatnonzero(np.diff(row) > 1)
+                for lo, hi in zip(np.r_[row[0], row[cut + 1]], np.r_[row[cut], row[-1]]):
+                    run_di.append(di)
+                    run_lo.append(lo)
+                    run_hi.append(hi)
+        start.append(len(run_di))
+    as_i64 = lambda v: np.asarray(v, dtype=np.int64)  # noqa: E731
+    return uniq.shape[0], inverse.reshape(-1), as_i64(start), as_i64(run_di), as_i64(run_lo), as_i64(run_hi)
+
+
+def _erode_runs_py(cs, start, run_di, run_lo, run_hi, out):  # pragma: no cover - compiled by numba
+    """``out[k, i, j]``: no not-ok cell under the runs ``start[k]:start[k + 1]`` of kernel k at (i, j).
+
+    Run by run over whole rows (contiguous, vectorised inner loop), not cell by cell.
+    """
+    nk, rows, cols = out.shape
+    for k in range(nk):
+        for i in range(rows):
+            o = out[k, i]
+            o[:] = True
+            for q in range(start[k], start[k + 1]):
+                c = cs[i + run_di[q]]
+                a = run_lo[q]
+                b = run_hi[q] + 1
+                for j in range(cols):
+                    o[j] = o[j] & (c[j + b] == c[j + a])
+
+
+@lru_cache(maxsize=1)
+def _run_eroder() -> Any:
+    from ._numba import numba  # imported (and the kernel compiled, or loaded from numba's cache) on first use
+
+    return numba.njit(cache=True, nogil=True)(_erode_runs_py)
+
+
+def _erode_fft(ok: NDArray[np.bool_], kernels: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The reference of :func:`_erode`: the same result by FFT correlation.
 
     A correlation of the not-ok mask with each distinct kernel (yaw and yaw + 180° often
     rasterise alike), by FFT in single precision for all of them at once: the counts are
@@ -838,6 +916,7 @@ class StagedLayers:
     known: NDArray[np.bool_]          # (ncell,)
     z0: NDArray[np.float64]           # (ncell,) lowest support sample [m], +inf where none
     base: dict[str, NDArray[Any]]     # every base layer but roughness, (rows, cols)
+    terms: dict[str, NDArray[Any]] = field(default_factory=dict)   # relief, rise (LayerResult.terms)
 
     def finish(self, c_vertices: NDArray[np.float64], c_faces: NDArray[np.int64], rough: NDArray[np.float64],
                rough_paper: NDArray[np.float64]) -> LayerResult:
@@ -858,29 +937,76 @@ class StagedLayers:
             has = known & (cwsum > 0)
             roughness = wmean(np.take(rough, g), cc, cw, cwsum, has)
             roughness_p = wmean(np.take(rough_paper, g), cc, cw, cwsum, has)
-        base = dict(self.base)
-        base["roughness"] = roughness.reshape(rows, cols)
-        base["roughness_paper"] = roughness_p.reshape(rows, cols)
-        known2 = known.reshape(rows, cols)
-        per_mode: dict[str, NDArray[Any]] = {}
-        costs = []
-        for m in robot.modes:
-            feasible, cost = _mode_layers(m, base, known2, spec)
-            per_mode[f"feasible/{m.name}"] = feasible.astype(np.uint8)
-            per_mode[f"cost/{m.name}"] = cost.astype(np.float32)
-            costs.append(cost)
-        stack = np.stack(costs)
-        best = np.argmin(np.where(np.isnan(stack), np.inf, stack), axis=0)
-        cost_min = np.take_along_axis(stack, best[None], axis=0)[0]
-        mode_layer = np.where(known2 & (cost_min < 1.0), best, UNKNOWN_MODE).astype(np.uint8)
+        base = {name: a.astype(np.float32) for name, a in self.base.items()}
+        base["roughness"] = roughness.reshape(rows, cols).astype(np.float32)
+        base["roughness_paper"] = roughness_p.reshape(rows, cols).astype(np.float32)
+        return LayerResult(grid=self.grid, layers=mode_layers(base, robot, spec), terms=dict(self.terms))
 
-        layers: dict[str, NDArray[Any]] = {name: base[name].astype(np.float32) for name in base}
-        layers["known"] = known2.astype(np.uint8)
-        layers["cost"] = cost_min.astype(np.float32)
-        layers["mode"] = mode_layer
-        layers = {name: layers[name] for name in LAYER_NAMES_BASE}
-        layers.update(per_mode)
-        return LayerResult(grid=self.grid, layers=layers)
+
+def mode_layers(base: Mapping[str, NDArray[Any]], robot: RobotProfile, spec: GridSpec) -> dict[str, NDArray[Any]]:
+    """Every layer from the base layers, by the definitions of the module docstring.
+
+    Parameters
+    ----------
+    base : mapping of str to (rows, cols) ndarray
+        ``elevation``, ``slope_deg``, ``slope_max_deg``, ``roughness``, ``roughness_paper``,
+        ``step`` and ``clearance`` (float32, NaN = unknown). A cell is known where
+        ``elevation`` is finite.
+    robot : RobotProfile
+    spec : GridSpec
+        Resolution, yaw bins, footprint inflation and clearance margin.
+
+    Returns
+    -------
+    dict of str to ndarray
+        :data:`LAYER_NAMES_BASE` in that order (``known`` and ``mode`` uint8, the rest float32),
+        then ``feasible/<m>`` (yaw_bins, rows, cols) uint8 and ``cost/<m>`` (rows, cols) float32
+        per mode, in the robot's order.
+    """
+    known2 = np.isfinite(base["elevation"])
+    per_mode: dict[str, NDArray[Any]] = {}
+    costs = []
+    for m in robot.modes:
+        feasible, cost = _mode_layers(m, base, known2, spec)
+        per_mode[f"feasible/{m.name}"] = feasible.astype(np.uint8)
+        per_mode[f"cost/{m.name}"] = cost.astype(np.float32)
+        costs.append(cost)
+    stack = np.stack(costs)
+    best = np.argmin(np.where(np.isnan(stack), np.inf, stack), axis=0)
+    cost_min = np.take_along_axis(stack, best[None], axis=0)[0]
+    mode_layer = np.where(known2 & (cost_min < 1.0), best, UNKNOWN_MODE).astype(np.uint8)
+
+    layers: dict[str, NDArray[Any]] = {name: np.asarray(base[name], dtype=np.float32) for name in _BASE_FLOAT_LAYERS}
+    layers["known"] = known2.astype(np.uint8)
+    layers["cost"] = cost_min.astype(np.float32)
+    layers["mode"] = mode_layer
+    layers = {name: layers[name] for name in LAYER_NAMES_BASE}
+    layers.update(per_mode)
+    return layers
+
+
+def step_layer(elevation: NDArray[np.floating], relief: NDArray[np.floating],
+               rise: NDArray[np.floating]) -> NDArray[np.float64]:
+    """``step`` [m] (rows, cols): the largest of the elevation difference to each known
+    8-neighbour, the cell's ``relief`` and its terrain ``rise`` (module docstring, (a)-(c));
+    NaN where ``elevation`` is NaN (unknown).
+
+    >>> e = np.array([[0.0, 0.1], [np.nan, 0.0]])
+    >>> step_layer(e, np.zeros((2, 2)), np.array([[0.0, 0.0], [0.0, 0.25]]))
+    array([[0.1 , 0.1 ],
+           [ nan, 0.25]])
+    """
+    elev2 = np.asarray(elevation, dtype=np.float64)
+    rows, cols = elev2.shape
+    padded = np.pad(elev2, 1, constant_values=np.nan)
+    step = np.fmax(np.asarray(rise, dtype=np.float64), np.asarray(relief, dtype=np.float64))
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di or dj:
+                nb = padded[1 + di:1 + di + rows, 1 + dj:1 + dj + cols]
+                step = np.fmax(step, np.abs(elev2 - nb))
+    step[~np.isfinite(elev2)] = np.nan
+    return step
 
 
 def _weighted_cell_mean(ncell: int) -> Any:
@@ -964,21 +1090,17 @@ def prepare_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
 
     # Step: neighbour elevation differences, the relief and the terrain rise inside the cell.
     elev2 = elevation.reshape(rows, cols)
-    padded = np.pad(elev2, 1, constant_values=np.nan)
-    step = np.maximum(rise, relief).reshape(rows, cols)
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            if di or dj:
-                nb = padded[1 + di:1 + di + rows, 1 + dj:1 + dj + cols]
-                step = np.fmax(step, np.abs(elev2 - nb))
-    known2 = known.reshape(rows, cols)
-    step[~known2] = np.nan
+    relief2, rise2 = relief.reshape(rows, cols), rise.reshape(rows, cols)
+    step = step_layer(elev2, relief2, rise2)
+    unknown = ~known.reshape(rows, cols)
+    terms = {name: np.where(unknown, np.nan, a).astype(np.float32) for name, a in
+             (("relief", relief2), ("rise", rise2))}
 
     base = {
         "elevation": elev2, "slope_deg": slope.reshape(rows, cols), "slope_max_deg": slope_max.reshape(rows, cols),
         "step": step, "clearance": clearance.reshape(rows, cols),
     }
-    return StagedLayers(spec=spec, robot=robot, grid=grid, known=known, z0=z0, base=base)
+    return StagedLayers(spec=spec, robot=robot, grid=grid, known=known, z0=z0, base=base, terms=terms)
 
 
 def _mode_layers(m: Mode, base: Mapping[str, NDArray[np.float64]], known: NDArray[np.bool_],

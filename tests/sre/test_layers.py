@@ -375,16 +375,20 @@ def test_footprint_kernels_match_brute_force():
     assert footprint_kernels(Mode("tiny", (-0.01,) * 3, (0.01,) * 3), 0.1, 4).sum(axis=(1, 2)).tolist() == [1] * 4
 
 
-@pytest.mark.parametrize("shape", [(7, 9), (40, 31)])
-def test_feasibility_is_erosion_by_the_footprint(shape):
+@pytest.mark.parametrize("shape", [(7, 9), (40, 31), (3, 2)])
+@pytest.mark.parametrize("erode", ["_erode", "_erode_fft"])
+@pytest.mark.parametrize("free_share", [0.9, 0.99])
+def test_feasibility_is_erosion_by_the_footprint(shape, erode, free_share):
     """feasible[k, i, j] == all admissible under kernel k at (i, j), outside the grid not admissible."""
-    from sre.layers import _erode
+    import sre.layers
     rng = np.random.default_rng(1234)
-    ok = rng.random(shape) > 0.1
+    ok = rng.random(shape) < free_share
     kernels = footprint_kernels(Mode("odd", (-0.1, -0.3, 0.0), (0.9, 0.1, 1.0)), 0.1, 16)
+    kernels[3, 0, :] = True                          # a row with two runs (not an ellipse): still exact
+    kernels[3, 0, kernels.shape[2] // 2] = False
     h = kernels.shape[1] // 2
     padded = np.pad(ok, h, constant_values=False)
-    for k, got in zip(kernels, _erode(ok, kernels)):
+    for k, got in zip(kernels, getattr(sre.layers, erode)(ok, kernels)):
         expect = np.ones(shape, dtype=bool)
         for di, dj in zip(*np.nonzero(k)):
             expect &= padded[di:di + shape[0], dj:dj + shape[1]]
