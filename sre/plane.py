@@ -36,9 +36,9 @@ from typing import Any, Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from .errors import InvalidParameterError
+from ._visibility import cone_counts
 from .params import Params
 from .transform import transform_points
 
@@ -208,28 +208,8 @@ def _hidden_or_unscanned(centres_h: NDArray[np.float64], points_h: NDArray[np.fl
                          T_world_heading: NDArray[np.float64], T_world_sensor: NDArray[np.float64],
                          params: Params, fov: FieldOfView) -> NDArray[np.bool_]:
     """Which cell centres (on the front face, in H) are unknown (see the module docstring)."""
-    d_pts = points_h - sensor_h
-    r_pts = np.linalg.norm(d_pts, axis=1)
-    ok = r_pts > 1e-9
-    d_pts, r_pts = d_pts[ok], r_pts[ok]
-    d_cells = centres_h - sensor_h
-    r_cells = np.linalg.norm(d_cells, axis=1)
-    u_cells = d_cells / np.maximum(r_cells, 1e-12)[:, None]
-    half = math.radians(params.visibility_cone_deg)
-    chord = 2.0 * math.sin(half / 2.0)
-    n_cells = len(centres_h)
-    if len(r_pts):
-        tree = cKDTree(d_pts / r_pts[:, None])
-        hits = tree.query_ball_point(u_cells, chord)
-        lengths = np.fromiter((len(hh) for hh in hits), dtype=np.int64, count=n_cells)
-    else:
-        lengths = np.zeros(n_cells, dtype=np.int64)
-    nearer = np.zeros(n_cells, dtype=np.int64)
-    if lengths.sum():
-        flat = np.concatenate([np.asarray(hh, dtype=np.int64) for hh in hits if len(hh)])
-        owner = np.repeat(np.arange(n_cells), lengths)
-        is_nearer = r_pts[flat] < r_cells[owner] - params.visibility_tolerance
-        nearer = np.bincount(owner, weights=is_nearer, minlength=n_cells)
+    lengths, nearer, _, u_cells = cone_counts(points_h, sensor_h, centres_h, params.visibility_cone_deg,
+                                              params.visibility_tolerance)
     hidden = (lengths > 0) & (nearer > 0.5 * lengths)
     # Directions without any return: free inside the scanned field of view, unknown outside.
     R_sh = T_world_sensor[:3, :3].T @ T_world_heading[:3, :3]
