@@ -411,7 +411,8 @@ class OmplProblem:
         self._states.append(s)
         p = s[0] if self.compound else s
         p.setXY(float(pose[0]), float(pose[1]))
-        p.setYaw(float(wrap_angle(pose[2])))
+        yaw = float(wrap_angle(pose[2]))
+        p.setYaw(-math.pi if yaw >= math.pi else yaw)   # OMPL's SO2 bounds are [-pi, pi): pi itself is invalid
         if self.compound:
             s[1].value = int(mode)
         return s

@@ -241,6 +241,15 @@ def test_a_wall_gives_no_solution_within_the_time_limit():
     assert time.perf_counter() - t0 < 1.0
 
 
+@pytest.mark.parametrize("yaw", [math.pi, -math.pi, 3 * math.pi])
+def test_a_start_and_goal_facing_minus_x_are_valid(yaw):
+    """Yaw pi (facing -x) is a valid heading: OMPL's SO2 range is [-pi, pi), so pi must be sent as -pi."""
+    ans = band_answer()
+    p = plan(ans, (9.0, 3.0, yaw), (1.0, 3.0, yaw), planner="ompl:RRTstar", time_limit=0.3)
+    assert p.solved and path_is_feasible(ans, p.waypoints, p.modes)
+    assert abs(math.remainder(p.waypoints[0, 2] - math.pi, 2 * math.pi)) < 1e-9
+
+
 def test_build_setup_refuses_a_start_no_mode_stands_on():
     f = np.ones((4, 3, 3))
     f[:, 0, 0] = 0
