@@ -1,4 +1,4 @@
-"""``sre serve``: run the service with uvicorn (``sre.cli`` hands ``serve``'s arguments to :func:`main`).
+"""``sre serve``: run the service with uvicorn (registered with ``sre`` as a plug-in: :data:`SRE_COMMAND`).
 
 Flags override the ``SRE_*`` environment (see :mod:`service.settings`); ``--workers`` is the
 number of analyses run at once (``SRE_WORKERS``). The HTTP front is one uvicorn process: it
@@ -9,9 +9,10 @@ would each have their own pool and queue).
 from __future__ import annotations
 
 import argparse
+from types import SimpleNamespace
 from typing import Sequence
 
-__all__ = ["serve", "main", "build_parser"]
+__all__ = ["serve", "main", "build_parser", "SRE_COMMAND"]
 
 GRACEFUL_SHUTDOWN_MARGIN_S = 5.0
 """Added to ``request_timeout_s`` for uvicorn's graceful shutdown bound."""
@@ -71,3 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"sre serve: invalid settings (flags or SRE_* variables):\n{exc}\n")
         return 2
     return 0
+
+
+SRE_COMMAND = SimpleNamespace(help="run the HTTP service (sre serve --help)", main=main)
+"""``sre serve``, found by ``sre`` through the ``sre.commands`` entry point in pyproject.toml (``sre.cli``)."""

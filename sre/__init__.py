@@ -7,18 +7,19 @@
 
 from .ellipse import EllipseScore, score_ellipse
 from .errors import (EmptyCloudError, InvalidInputError, InvalidParameterError, InvalidPoseError,
-                     ScanFormatError, SREError)
+                     ScanFormatError, SREError, StaleScanError)
 from .params import Params
 from .pipeline import Analysis, analyze
+from .mapping import TerrainMap
 from .robot import Mode, RobotProfile, default_robot
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "analyze", "Analysis", "score_ellipse", "EllipseScore",
+    "analyze", "Analysis", "TerrainMap", "score_ellipse", "EllipseScore",
     "Params", "Mode", "RobotProfile", "default_robot",
     "SREError", "InvalidInputError", "EmptyCloudError", "InvalidPoseError", "InvalidParameterError",
-    "ScanFormatError", "__version__",
+    "ScanFormatError", "StaleScanError", "__version__",
 ]
 
 

@@ -32,7 +32,7 @@ from typing import Any, Mapping, NoReturn, Sequence, TextIO
 from .errors import SREError
 from .params import PARAM_DOCS, Params
 
-__all__ = ["main", "build_parser", "parse_pose", "parse_assignment", "parse_value", "format_summary",
+__all__ = ["main", "build_parser", "plugin_commands", "PLUGIN_GROUP", "parse_pose", "parse_assignment", "parse_value", "format_summary",
            "format_params", "DEMO_SENSOR_TILTS_DEG", "DEFAULT_DEMO_OUT"]
 
 EXIT_OK, EXIT_OUTPUT, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -266,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
 
-    sub.add_parser("serve", help="run the HTTP service (sre serve --help)", add_help=False)
+    for name, command in sorted(plugin_commands().items()):
+        sub.add_parser(name, help=command.help, add_help=False)
     a = sub.add_parser("analyze", help="analyse one scan file", description=_DESCRIPTION, epilog=_ANALYZE_EPILOG,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     a.add_argument("file", metavar="FILE", help="scan file (.pcd .ply .xyz .txt .csv .npy .bin)")
@@ -513,6 +514,37 @@ def _cmd_params(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int
 
 _COMMANDS = {"analyze": _cmd_analyze, "demo": _cmd_demo, "params": _cmd_params}
 
+PLUGIN_GROUP = "sre.commands"
+"""Entry-point group of the commands other packages add to ``sre`` (``serve`` comes from ``service``)."""
+
+
+def plugin_commands() -> dict[str, Any]:
+    """Commands registered by other packages: entry points of :data:`PLUGIN_GROUP`, name -> object.
+
+    Each object has ``help`` (one line for ``sre --help``) and ``main(argv) -> int`` (the
+    arguments after the command's name; returns the exit status). It is loaded only when
+    listed or run, so ``sre`` imports nothing of the package that registered it until then:
+    ``sre`` needs no server, and the server registers its command from its own side::
+
+        [project.entry-points."sre.commands"]
+        serve = "service.cli:SRE_COMMAND"
+
+    An entry point that cannot be loaded (its package half installed) is left out.
+    """
+    from importlib.metadata import entry_points
+
+    out: dict[str, Any] = {}
+    for ep in entry_points(group=PLUGIN_GROUP):
+        if ep.name in _COMMANDS:
+            continue
+        try:
+            command = ep.load()
+        except ImportError:
+            continue
+        if callable(getattr(command, "main", None)) and isinstance(getattr(command, "help", None), str):
+            out[ep.name] = command
+    return out
+
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``sre`` command line; returns the exit status (see the module docstring).
@@ -522,11 +554,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     stdout, stderr = sys.stdout, sys.stderr
     args_list = list(sys.argv[1:] if argv is None else argv)
-    if args_list[:1] == ["serve"]:
-        # The HTTP service is the one command outside `sre`: imported only here, on demand.
-        from service.cli import main as serve_main
-
-        return serve_main(args_list[1:])
+    plugins = plugin_commands()
+    if args_list[:1] and args_list[0] in plugins and args_list[0] not in _COMMANDS:
+        return int(plugins[args_list[0]].main(args_list[1:]))
     parser = build_parser()
     try:
         try:

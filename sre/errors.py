@@ -6,7 +6,8 @@ Our exception hierarchy::
     ├── InvalidInputError         (also a ValueError) a caller's argument is malformed
     │   ├── EmptyCloudError       no usable point is left (empty, all NaN, all out of range)
     │   ├── InvalidPoseError      a pose is not finite, a quaternion is zero / far from unit
-    │   └── InvalidParameterError an unknown parameter name or a value out of its range
+    │   ├── InvalidParameterError an unknown parameter name or a value out of its range
+    │   └── StaleScanError        a scan older than the newest one a terrain map has applied
     └── ScanFormatError           (also a ValueError) a scan file cannot be read
 
 A caller that only cares about bad input can catch ``ValueError``.
@@ -21,6 +22,7 @@ __all__ = [
     "InvalidPoseError",
     "InvalidParameterError",
     "ScanFormatError",
+    "StaleScanError",
 ]
 
 
@@ -46,6 +48,10 @@ class InvalidPoseError(InvalidInputError):
 
 class InvalidParameterError(InvalidInputError):
     """An analysis parameter or robot profile entry is unknown or out of range."""
+
+
+class StaleScanError(InvalidInputError):
+    """A scan's stamp is older than the newest scan a :class:`sre.TerrainMap` has applied (``field="stamp"``)."""
 
 
 class ScanFormatError(SREError, ValueError):

@@ -80,7 +80,7 @@ class Params:
         0.1, "deg", "§9", "Angular noise sigma_a of the sensor's beams (1 sigma) in the height variance of a map "
         "observation.")
     height_process_noise: float = _p(
-        1e-4, "m^2/s", "§9", "Process noise q: a fused height's variance grows by q per second since it was last "
+        1e-5, "m^2/s", "§9", "Process noise q: a fused height's variance grows by q per second since it was last "
         "seen, so that old heights can yield.")
     change_gate: float = _p(
         3.0, "sigma", "§9", "An observation farther than this many sigma (sqrt(var_map + var_obs)) from the fused "

@@ -61,6 +61,7 @@ class Analysis:
     recommended_mode: str | None
     grid: dict[str, Any] | None = None    # layer grid metadata (sre.layers)
     layers: dict[str, NDArray[Any]] = field(default_factory=dict)
+    layer_terms: dict[str, NDArray[Any]] = field(default_factory=dict, repr=False)  # LayerResult.terms
     timings_ms: dict[str, float] = field(default_factory=dict)
     report: dict[str, Any] = field(default_factory=dict)
 
@@ -281,7 +282,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         if staged is not None:
             with clock.stage("layers"):
                 lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper)
-                result.grid, result.layers = lr.grid, lr.layers
+                result.grid, result.layers, result.layer_terms = lr.grid, lr.layers, lr.terms
         clock.ms["total"] = (time.perf_counter() - t_start) * 1e3
         result.report = reports.result()
     result.timings_ms = clock.ms

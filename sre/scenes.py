@@ -702,6 +702,48 @@ class Scene:
                 return i
         raise InvalidInputError(f"no part named {name!r}; parts are {[p.name for p in self.parts]}", field="name")
 
+    def with_box(self, name: str, lo: ArrayLike, hi: ArrayLike, *, kind: str = "obstacle") -> "Scene":
+        """This scene plus an axis-aligned closed box ``[lo, hi]`` (world, m) as a new part ``name``.
+
+        The truth gains ``{name: {"lo": [...], "hi": [...]}}``. For scenes that change over
+        time (a box put down, then taken away with :meth:`without`).
+
+        >>> s = flat_floor().with_box("box", (2.0, -0.3, 0.0), (2.6, 0.3, 0.5))
+        >>> [p.name for p in s.parts], s.truth["box"]["hi"]
+        (['floor', 'box'], [2.6, 0.3, 0.5])
+        """
+        lo3, hi3 = _vector("lo", lo, 3), _vector("hi", hi, 3)
+        if not all(h > low for low, h in zip(lo3, hi3)):
+            raise InvalidInputError("`hi` must exceed `lo` on every axis", field="hi")
+        if any(p.name == name for p in self.parts):
+            raise InvalidInputError(f"the scene already has a part named {name!r}", field="name")
+        b = _MeshBuilder.of(self)
+        b.aabb(b.part(name, kind, 0.0), lo3, hi3)
+        out = b.build(self.name, {**self.truth, name: {"lo": list(lo3), "hi": list(hi3)}})
+        return Scene(out.name, out.vertices, out.faces, out.face_part, out.parts, out.truth, self.base_pose,
+                     self.sensor_to_base)
+
+    def without(self, *names: str) -> "Scene":
+        """This scene with the named parts removed (their faces dropped; the other parts keep their names).
+
+        >>> s = flat_floor().with_box("box", (2.0, -0.3, 0.0), (2.6, 0.3, 0.5)).without("box")
+        >>> [p.name for p in s.parts], s.faces.shape[0]
+        (['floor'], 2)
+        """
+        drop = {self.part_index(n) for n in names}
+        keep_parts = [i for i in range(len(self.parts)) if i not in drop]
+        if not keep_parts:
+            raise InvalidInputError("cannot remove every part of a scene", field="names")
+        renumber = np.full(len(self.parts), -1, dtype=np.int64)
+        renumber[keep_parts] = np.arange(len(keep_parts))
+        kept = renumber[self.face_part] >= 0
+        used = np.unique(self.faces[kept])
+        vmap = np.full(self.vertices.shape[0], -1, dtype=np.int64)
+        vmap[used] = np.arange(used.size)
+        truth = {k: v for k, v in self.truth.items() if k not in names}
+        return Scene(self.name, self.vertices[used], vmap[self.faces[kept]], renumber[self.face_part[kept]],
+                     tuple(self.parts[i] for i in keep_parts), truth, self.base_pose, self.sensor_to_base)
+
     def _cast(self, origin: np.ndarray, dirs_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cast rays; return t (float64, inf on a miss) and the hit face (int64, -1 on a miss)."""
         import open3d as o3d
@@ -826,6 +868,14 @@ class _MeshBuilder:
         self._fpart: list[np.ndarray] = []
         self._parts: list[Part] = []
         self._nv = 0
+
+    @classmethod
+    def of(cls, scene: Scene) -> "_MeshBuilder":
+        """A builder holding `scene`'s triangles and parts (to add more)."""
+        b = cls()
+        b._verts, b._faces, b._fpart = [scene.vertices], [scene.faces], [scene.face_part]
+        b._parts, b._nv = list(scene.parts), scene.vertices.shape[0]
+        return b
 
     def part(self, name: str, kind: str, slope_deg: float | None) -> int:
         self._parts.append(Part(name, kind, None if slope_deg is None else float(slope_deg)))

@@ -387,3 +387,44 @@ def test_demo_fast_finds_the_door(capsys, tmp_path):
     for name in FIGURES:
         assert (tmp_path / name).read_bytes().startswith(PNG_SIGNATURE)
     assert json.loads((tmp_path / "report.json").read_text())["recommended_mode"] == "walk"
+
+
+# ----------------------------------------------------------------------------- plug-in commands, layering
+
+
+def test_plugin_commands_are_dispatched_with_their_arguments(capsys, monkeypatch):
+    from types import SimpleNamespace
+
+    import sre.cli
+
+    calls = []
+    fake = SimpleNamespace(help="a command from elsewhere", main=lambda argv: calls.append(argv) or 7)
+    monkeypatch.setattr(sre.cli, "plugin_commands", lambda: {"elsewhere": fake})
+    assert run(capsys, "elsewhere", "--flag", "-1,2")[0] == 7 and calls == [["--flag", "-1,2"]]
+    code, out, _ = run(capsys, "--help")
+    assert code == 0 and "elsewhere" in out and "a command from elsewhere" in out
+
+
+def test_serve_is_registered_by_the_service():
+    import sre.cli
+
+    commands = sre.cli.plugin_commands()
+    assert "serve" in commands and "HTTP service" in commands["serve"].help
+
+
+def test_sre_imports_nothing_of_the_other_rooms():
+    """ARCHITECTURE.md: `sre` imports nothing from `service`, `api` or `planner_adapters`, the CLI included."""
+    import ast
+    from pathlib import Path
+
+    import sre
+
+    root = Path(sre.__file__).parent
+    offenders = []
+    for path in root.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) and node.level == 0 else []
+            offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] in ("service", "api",
+                                                                                 "planner_adapters")]
+    assert offenders == []
