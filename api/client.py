@@ -30,7 +30,7 @@ from . import codec
 from .errors import RequestTimeoutError, TransportError, UnexpectedResponseError, error_from_body
 from .schema import API_VERSION, decode_response
 
-__all__ = ["Client", "AnalyzeResult", "analyze", "DEFAULT_URL", "DEFAULT_TIMEOUT"]
+__all__ = ["Client", "AnalyzeResult", "MapResult", "analyze", "DEFAULT_URL", "DEFAULT_TIMEOUT"]
 
 DEFAULT_URL = "http://127.0.0.1:8000"
 DEFAULT_TIMEOUT = httpx.Timeout(60.0, connect=5.0)
@@ -50,6 +50,38 @@ class AnalyzeResult:
     grid: dict[str, Any] | None
     layers: dict[str, NDArray[Any]] = field(repr=False)
     timings_ms: dict[str, float] = field(repr=False)
+
+
+@dataclass(frozen=True)
+class MapResult:
+    """A decoded answer of the map endpoints; ``layers`` are numpy arrays (read-only).
+
+    ``recommended_mode``, ``modes`` and ``timings_ms`` are set after :meth:`Client.add_scan` only
+    (the scan's own analysis). A ``MapResult`` with layers can be planned on like an analysis
+    (``planner_adapters.plan(result, ...)``): it has ``grid`` and ``layers``.
+    """
+
+    version: str
+    id: str
+    frame_id: str
+    stamp: float | None
+    stamp_origin: float | None
+    scans: int
+    grid: dict[str, Any]
+    known_cells: int
+    layer_names: list[str]
+    layers: dict[str, NDArray[Any]] = field(repr=False)
+    recommended_mode: str | None = None
+    modes: list[dict[str, Any]] | None = field(default=None, repr=False)
+    timings_ms: dict[str, float] | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_answer(cls, answer: Mapping[str, Any]) -> "MapResult":
+        a = decode_response(answer)
+        return cls(version=a["version"], id=a["id"], frame_id=a["frame_id"], stamp=a.get("stamp"),
+                   stamp_origin=a.get("stamp_origin"), scans=a["scans"], grid=a["grid"], known_cells=a["known_cells"],
+                   layer_names=list(a["layer_names"]), layers=a["layers"], recommended_mode=a.get("recommended_mode"),
+                   modes=a.get("modes"), timings_ms=a.get("timings_ms"))
 
 
 @contextmanager
@@ -129,10 +161,31 @@ class Client:
                                           status=response.status_code)
         return body
 
-    def _get(self, path: str) -> Any:
+    def _get(self, path: str, params: Mapping[str, str] | None = None) -> Any:
         with _map_exceptions():
-            response = self._http.get(f"/{API_VERSION}/{path}")
+            response = self._http.get(f"/{API_VERSION}/{path}", params=params)
         return self._answer(response)
+
+    def _post(self, path: str, body: Mapping[str, Any], headers: Mapping[str, str] | None = None) -> Any:
+        payload = codec.dumps(body, self.media_type)
+        with _map_exceptions():
+            response = self._http.post(f"/{API_VERSION}/{path}", content=payload,
+                                       headers={"Content-Type": self.media_type, **(headers or {})})
+        return self._answer(response)
+
+    def _scan_body(self, points: ArrayLike | None, cloud: Mapping[str, Any] | None, dtype: str,
+                   optional: Mapping[str, Any]) -> dict[str, Any]:
+        binary = self.media_type == codec.MSGPACK
+        body: dict[str, Any] = {}
+        if points is not None:
+            body["points"] = codec.encode_array(np.asarray(points, dtype=np.dtype(dtype)), binary=binary)
+        if cloud is not None:
+            body["cloud"] = dict(cloud)
+            data = body["cloud"].get("data")
+            if not binary and isinstance(data, (bytes, bytearray, memoryview)):
+                body["cloud"]["data"] = base64.b64encode(bytes(data)).decode("ascii")
+        body.update({k: codec.plain(v) for k, v in optional.items() if v is not None})
+        return body
 
     # ------------------------------------------------------------------ endpoints
     def health(self) -> dict[str, Any]:
@@ -169,28 +222,80 @@ class Client:
         -------
         AnalyzeResult
         """
-        binary = self.media_type == codec.MSGPACK
-        body: dict[str, Any] = {}
-        if points is not None:
-            body["points"] = codec.encode_array(np.asarray(points, dtype=np.dtype(dtype)), binary=binary)
-        if cloud is not None:
-            body["cloud"] = dict(cloud)
-            data = body["cloud"].get("data")
-            if not binary and isinstance(data, (bytes, bytearray, memoryview)):
-                body["cloud"]["data"] = base64.b64encode(bytes(data)).decode("ascii")
         optional = {"pose": _pose(pose), "sensor_to_base": _pose(sensor_to_base),
                     "direction": None if direction is None else float(direction), "robot": robot,
                     "params": params, "grid": grid, "layers": layers, "stamp": stamp, "frame_id": frame_id}
-        body.update({k: codec.plain(v) for k, v in optional.items() if v is not None})
-        payload = codec.dumps(body, self.media_type)
-        with _map_exceptions():
-            response = self._http.post(f"/{API_VERSION}/analyze", content=payload,
-                                       headers={"Content-Type": self.media_type})
-        answer = decode_response(self._answer(response))
+        answer = decode_response(self._post("analyze", self._scan_body(points, cloud, dtype, optional)))
         return AnalyzeResult(version=answer["version"], stamp=answer.get("stamp"), frame_id=answer["frame_id"],
                              stats=answer["stats"], modes=answer["modes"],
                              recommended_mode=answer["recommended_mode"], grid=answer["grid"],
                              layers=answer["layers"], timings_ms=answer["timings_ms"])
+
+
+    # ------------------------------------------------------------------ terrain maps
+    def create_map(self, *, grid: Mapping[str, Any] | None = None, robot: Any = None,
+                   params: Mapping[str, Any] | None = None, frame_id: str | None = None,
+                   map_id: str | None = None) -> MapResult:
+        """``POST /v1/maps``: a new, empty map (``MapResult.id`` names it in the other calls).
+
+        Parameters
+        ----------
+        grid, robot, params
+            As for :meth:`analyze`; fixed for the map's life. Default 20 m x 20 m at 0.1 m, 16 yaw bins.
+        frame_id : str, optional
+            The world frame of the poses sent to this map (default ``"world"``).
+        map_id : str, optional
+            The id to give it (``X-SRE-Map-Id``; 1-64 of ``A-Za-z0-9_-``); default the server's choice.
+
+        Raises
+        ------
+        TooManyMapsError
+            The server holds its maximum number of maps.
+        """
+        body = {k: codec.plain(v) for k, v in {"grid": grid, "robot": robot, "params": params,
+                                              "frame_id": frame_id}.items() if v is not None}
+        headers = {"X-SRE-Map-Id": map_id} if map_id is not None else None
+        return MapResult.from_answer(self._post("maps", body, headers))
+
+    def add_scan(self, map_id: str, points: ArrayLike | None = None, *, stamp: Any,
+                 cloud: Mapping[str, Any] | None = None, pose: Any = None, sensor_to_base: Any = None,
+                 direction: float | None = None, layers: list[str] | None = None, dtype: str = "<f8") -> MapResult:
+        """``POST /v1/maps/{id}/scans``: fuse one scan; a return means the scan is in the map.
+
+        Parameters
+        ----------
+        map_id : str
+        points, cloud, pose, sensor_to_base, direction, dtype
+            As for :meth:`analyze` (``pose`` in the map's world frame).
+        stamp : float or {sec, nanosec}
+            Acquisition time [s]; scans must come in stamp order.
+        layers : list of str, optional
+            Map layers to return with the summary (default none).
+
+        Raises
+        ------
+        StaleScanError
+            ``stamp`` is older than the map's newest scan (the map is unchanged).
+        MapNotFoundError
+            No such map (or another token's).
+        """
+        optional = {"pose": _pose(pose), "sensor_to_base": _pose(sensor_to_base),
+                    "direction": None if direction is None else float(direction), "layers": layers, "stamp": stamp}
+        return MapResult.from_answer(self._post(f"maps/{map_id}/scans", self._scan_body(points, cloud, dtype,
+                                                                                         optional)))
+
+    def get_map(self, map_id: str, *, layers: list[str] | None = None) -> MapResult:
+        """``GET /v1/maps/{id}``: the map with `layers` (default all)."""
+        params = None if layers is None else {"layers": ",".join(layers)}
+        return MapResult.from_answer(self._get(f"maps/{map_id}", params))
+
+    def delete_map(self, map_id: str) -> None:
+        """``DELETE /v1/maps/{id}``."""
+        with _map_exceptions():
+            response = self._http.delete(f"/{API_VERSION}/maps/{map_id}")
+        if response.status_code != 204:
+            self._answer(response)
+            raise UnexpectedResponseError(f"HTTP {response.status_code} deleting a map", status=response.status_code)
 
 
 def analyze(points: ArrayLike | None = None, *, base_url: str = DEFAULT_URL, token: str | None = None,

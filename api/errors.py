@@ -7,9 +7,14 @@ Our exception hierarchy::
     ├── UndecodableBodyError          400 undecodable     not valid msgpack / JSON
     ├── UnauthorizedError             401 unauthorized    missing or wrong bearer token
     ├── NotFoundError                 404 not_found       no such endpoint
+    │   └── MapNotFoundError          404 map_not_found   no such map (or not yours)
     ├── MethodNotAllowedError         405 method_not_allowed
     ├── PayloadTooLargeError          413 body_too_large, too_many_points
     ├── UnsupportedMediaTypeError     415 unsupported_media_type
+    ├── ConflictError                 409                 the request conflicts with a map's state
+    │   ├── StaleScanError            409 stale_scan      a scan older than the map's newest
+    │   ├── TooManyMapsError          409 too_many_maps   the server holds SRE_MAX_MAPS maps
+    │   └── MapExistsError            409 map_exists      a map with the requested id exists
     ├── InvalidRequestError           422 invalid         schema or value violation (a ValueError)
     ├── QueueFullError                429 queue_full      every worker busy and the queue full
     ├── InternalServerError           500 internal        a bug on our side, never the client's input
@@ -32,7 +37,8 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 __all__ = [
-    "APIError", "UndecodableBodyError", "UnauthorizedError", "NotFoundError", "MethodNotAllowedError",
+    "APIError", "UndecodableBodyError", "UnauthorizedError", "NotFoundError", "MapNotFoundError",
+    "MethodNotAllowedError", "ConflictError", "StaleScanError", "TooManyMapsError", "MapExistsError",
     "PayloadTooLargeError", "UnsupportedMediaTypeError", "InvalidRequestError", "QueueFullError",
     "InternalServerError", "NotReadyError", "ServerTimeoutError", "UnexpectedResponseError",
     "TransportError", "RequestTimeoutError", "ERROR_CODES", "error_from_body",
@@ -85,6 +91,13 @@ class NotFoundError(APIError):
     status, code = 404, "not_found"
 
 
+class MapNotFoundError(NotFoundError):
+    """No map with this id on this server (never created, deleted, evicted after ``SRE_MAP_TTL_S``, or created
+    with another token)."""
+
+    code = "map_not_found"
+
+
 class MethodNotAllowedError(APIError):
     """The endpoint exists but not with this method."""
 
@@ -96,6 +109,30 @@ class PayloadTooLargeError(APIError):
     points than ``max_points`` (code ``too_many_points``)."""
 
     status, code = 413, "body_too_large"
+
+
+class ConflictError(APIError):
+    """The request conflicts with the current state of a map (base of the 409 errors)."""
+
+    status, code = 409, "conflict"
+
+
+class StaleScanError(ConflictError):
+    """The scan's stamp is older than the newest scan the map has applied (scans go in stamp order)."""
+
+    code = "stale_scan"
+
+
+class TooManyMapsError(ConflictError):
+    """The server holds ``SRE_MAX_MAPS`` maps: delete one (``DELETE /v1/maps/{id}``) or wait for idle ones to expire."""
+
+    code = "too_many_maps"
+
+
+class MapExistsError(ConflictError):
+    """A map with the id asked for (``X-SRE-Map-Id``) exists already."""
+
+    code = "map_exists"
 
 
 class UnsupportedMediaTypeError(APIError):
@@ -154,13 +191,15 @@ class RequestTimeoutError(TransportError):
 
 _BY_CODE: dict[str, type[APIError]] = {
     "undecodable": UndecodableBodyError, "unauthorized": UnauthorizedError, "not_found": NotFoundError,
+    "map_not_found": MapNotFoundError, "stale_scan": StaleScanError, "too_many_maps": TooManyMapsError,
+    "map_exists": MapExistsError,
     "method_not_allowed": MethodNotAllowedError, "body_too_large": PayloadTooLargeError,
     "too_many_points": PayloadTooLargeError, "unsupported_media_type": UnsupportedMediaTypeError,
     "invalid": InvalidRequestError, "queue_full": QueueFullError, "internal": InternalServerError,
     "not_ready": NotReadyError, "timeout": ServerTimeoutError,
 }
 _BY_STATUS: dict[int, type[APIError]] = {
-    400: UndecodableBodyError, 401: UnauthorizedError, 404: NotFoundError, 405: MethodNotAllowedError,
+    400: UndecodableBodyError, 401: UnauthorizedError, 404: NotFoundError, 405: MethodNotAllowedError, 409: ConflictError,
     413: PayloadTooLargeError, 415: UnsupportedMediaTypeError, 422: InvalidRequestError, 429: QueueFullError,
     500: InternalServerError, 503: NotReadyError, 504: ServerTimeoutError,
 }

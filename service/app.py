@@ -1,7 +1,8 @@
 """The ASGI app: ``service.app:app``, built by :func:`create_app` from :class:`~service.settings.Settings`.
 
 ``create_app`` only wires: routers, error handlers, middleware (request metrics; CORS when
-origins are configured), the worker pool and the lifespan. On start-up the pool is created
+origins are configured), the worker pool, the terrain-map store and the lifespan (maps are
+reloaded from ``SRE_MAP_DIR`` at start and idle ones evicted periodically). On start-up the pool is created
 and every worker runs one small warm-up analysis in the background: ``/v1/health`` answers
 at once, ``/v1/ready`` (and ``/v1/analyze``) answer 503 until the warm-up is done.
 """
@@ -20,13 +21,15 @@ from fastapi.openapi.utils import get_openapi
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 import sre
+from api import maps as map_contract
 from api.schema import API_VERSION, openapi_components
 
 from .dependencies import get_settings
 from .errors import install_error_handlers
+from .maps import MapStore
 from .metrics import Metrics
 from .pool import WorkPool
-from .routers import analyze, health, metrics
+from .routers import analyze, health, maps, metrics
 from .settings import Settings
 from .work import warm_up
 
@@ -36,6 +39,9 @@ logger = logging.getLogger(__name__)
 
 WARM_UP_TIMEOUT_S = 180.0
 """Longest start-up of the workers (spawning processes, importing numpy/scipy/open3d, one analysis)."""
+
+MAP_EVICTION_PERIOD_S = 30.0
+"""How often idle maps are looked for (at most; a shorter ``map_ttl_s`` checks 4 times per TTL)."""
 
 DESCRIPTION = f"""\
 Slope, roughness and empty-space (SRE) traversability analysis of one scan per request.
@@ -94,18 +100,32 @@ async def _warm_up(app: FastAPI) -> None:
                 state.pool.workers, state.pool.kind, (time.perf_counter() - t0) * 1e3, API_VERSION, API_VERSION)
 
 
+async def _evict_idle_maps(app: FastAPI) -> None:
+    store: MapStore = app.state.maps
+    period = min(MAP_EVICTION_PERIOD_S, store.ttl_s / 4.0)
+    while True:
+        await asyncio.sleep(period)
+        store.evict_idle()
+        app.state.metrics.maps.set(len(store))
+
+
 @asynccontextmanager
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     state = app.state
+    loaded = await asyncio.to_thread(state.maps.load)
+    if loaded:
+        logger.info("reloaded %d terrain map(s) from %s", loaded, state.maps.directory)
+    state.metrics.maps.set(len(state.maps))
     await state.pool.start()
-    task = asyncio.create_task(_warm_up(app))
+    tasks = [asyncio.create_task(_warm_up(app)), asyncio.create_task(_evict_idle_maps(app))]
     try:
         yield
     finally:
         state.ready = False
         state.not_ready_reason = "the server is shutting down"
         state.metrics.ready.set(0)
-        task.cancel()
+        for task in tasks:
+            task.cancel()
         await state.pool.close()
 
 
@@ -114,6 +134,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
         schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
         components = schema.setdefault("components", {})
         components.setdefault("schemas", {}).update(openapi_components())
+        components["schemas"].update(map_contract.openapi_components())
         components["securitySchemes"] = {"bearer": {"type": "http", "scheme": "bearer",
                                                     "description": "Only when the server has SRE_AUTH_TOKENS."}}
         app.openapi_schema = schema
@@ -137,17 +158,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.pool = WorkPool(workers=settings.workers, queue_size=settings.queue_size,
                               executor=settings.executor)
     app.state.metrics = Metrics()
+    app.state.maps = MapStore(max_maps=settings.max_maps, ttl_s=settings.map_ttl_s, directory=settings.map_dir)
     app.state.ready = False
     app.state.not_ready_reason = "the workers are warming up"
     app.state.defaults = None
     app.dependency_overrides[get_settings] = lambda: settings
 
     app.include_router(analyze.router)
+    app.include_router(maps.router)
     app.include_router(health.router)
     app.include_router(metrics.router)
     install_error_handlers(app)
     if settings.cors_origins:
-        app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins), allow_methods=["GET", "POST"],
+        app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins), allow_methods=["GET", "POST", "DELETE"],
                            allow_headers=["Authorization", "Content-Type", "Accept"])
     app.add_middleware(RequestMetricsMiddleware, metrics=app.state.metrics)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import hmac
 from functools import lru_cache
 from typing import Annotated
@@ -14,7 +15,8 @@ from .metrics import Metrics
 from .pool import WorkPool
 from .settings import Settings
 
-__all__ = ["get_settings", "get_pool", "get_metrics", "require_token", "SettingsDep", "PoolDep", "MetricsDep"]
+__all__ = ["get_settings", "get_pool", "get_metrics", "require_token", "caller_identity", "SettingsDep", "PoolDep",
+           "MetricsDep", "IdentityDep"]
 
 
 @lru_cache
@@ -46,3 +48,18 @@ def require_token(request: Request, settings: SettingsDep) -> None:
     given = token.strip().encode()
     if not any(hmac.compare_digest(given, t.encode()) for t in settings.auth_tokens):
         raise UnauthorizedError("the bearer token is not valid", field="authorization")
+
+
+def caller_identity(request: Request, settings: SettingsDep) -> str | None:
+    """Who is calling: the sha256 (hex) of the bearer token when auth is on, None when it is off.
+
+    Maps belong to the identity that created them; the token itself is never stored or logged.
+    Use after :func:`require_token` (the router's dependency), which has checked the token.
+    """
+    if not settings.auth_enabled:
+        return None
+    token = (request.headers.get("authorization") or "").partition(" ")[2].strip()
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+IdentityDep = Annotated[str | None, Depends(caller_identity)]

@@ -4,6 +4,7 @@
 exception                                   status  code
 ==========================================  ======  =====================================
 ``api.errors.APIError`` subclasses          own     own (undecodable, unauthorized, ...)
+``sre.StaleScanError``                      409     ``stale_scan`` (a terrain map's scans go in stamp order)
 ``sre.InvalidInputError`` (+ subclasses)    422     ``invalid``, ``field`` from the error
 ``fastapi.exceptions.RequestValidationError``  422  ``invalid``
 Starlette ``HTTPException`` (404, 405, ..)  own     not_found, method_not_allowed, http_<n>
@@ -24,8 +25,10 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from api.errors import APIError, InternalServerError, InvalidRequestError, MethodNotAllowedError, NotFoundError
+from api.errors import (APIError, InternalServerError, InvalidRequestError, MethodNotAllowedError, NotFoundError,
+                        StaleScanError)
 from sre.errors import InvalidInputError
+from sre.errors import StaleScanError as SREStaleScanError
 
 from .media import encoded_response, error_type
 
@@ -64,6 +67,11 @@ async def _sre_input_error(request: Request, exc: Exception) -> Response:
     return error_response(request, InvalidRequestError(str(exc), field=exc.field))
 
 
+async def _stale_scan(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, SREStaleScanError)
+    return error_response(request, StaleScanError(str(exc), field=exc.field))
+
+
 async def _validation_error(request: Request, exc: Exception) -> Response:
     assert isinstance(exc, RequestValidationError)
     errors = exc.errors()
@@ -89,6 +97,7 @@ def install_error_handlers(app: FastAPI) -> None:
     """Register the handlers (resolved along each exception's class hierarchy)."""
     app.add_exception_handler(APIError, _api_error)
     app.add_exception_handler(InvalidInputError, _sre_input_error)
+    app.add_exception_handler(SREStaleScanError, _stale_scan)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
     app.add_exception_handler(Exception, _unexpected)

@@ -14,6 +14,8 @@ metric                                 type       labels / meaning
 ``sre_queue_running``                  gauge      requests running on a worker
 ``sre_workers`` / ``sre_queue_size``   gauge      configured capacity
 ``sre_ready``                          gauge      1 once the workers are warm, 0 otherwise
+``sre_maps``                           gauge      terrain maps held
+``sre_map_scans_total``                counter    scans fused into maps
 =====================================  =========  =======================================================
 """
 
@@ -52,6 +54,8 @@ class Metrics:
         self.workers = Gauge("sre_workers", "Configured workers.", registry=r)
         self.queue_size = Gauge("sre_queue_size", "Configured wait queue length.", registry=r)
         self.ready = Gauge("sre_ready", "1 when the service is ready.", registry=r)
+        self.maps = Gauge("sre_maps", "Terrain maps held.", registry=r)
+        self.map_scans = Counter("sre_map_scans", "Scans fused into terrain maps.", registry=r)
 
     def observe_analysis(self, points: int, timings_ms: Mapping[str, float], recommended_mode: str | None) -> None:
         self.points.inc(points)

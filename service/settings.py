@@ -14,6 +14,9 @@ variable                  default                   meaning
 ``SRE_REQUEST_TIMEOUT_S`` ``60``                    longest wait for a worker plus the analysis: 504
 ``SRE_AUTH_TOKENS``       (empty: auth off)         bearer tokens, comma-separated or a JSON list
 ``SRE_CORS_ORIGINS``      (empty: CORS off)         allowed browser origins, comma-separated or a JSON list
+``SRE_MAX_MAPS``          ``32``                    terrain maps held at once; beyond: 409 ``too_many_maps``
+``SRE_MAP_TTL_S``         ``3600``                  a map idle this long is deleted
+``SRE_MAP_DIR``           (empty: memory only)      folder where maps are written after each scan, reloaded at start
 ``SRE_LOG_LEVEL``         ``info``                  uvicorn and service log level
 ========================  ========================  ========================================================
 
@@ -76,6 +79,14 @@ class Settings(BaseSettings):
     auth_tokens: Annotated[list[str], NoDecode] = Field(default_factory=list)
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"
+    max_maps: int = Field(32, ge=0)
+    map_ttl_s: PositiveFloat = 3600.0
+    map_dir: str | None = None
+
+    @field_validator("map_dir", mode="before")
+    @classmethod
+    def _no_empty_dir(cls, value: Any) -> Any:
+        return None if value == "" else value
 
     @field_validator("auth_tokens", "cors_origins", mode="before")
     @classmethod
@@ -104,4 +115,5 @@ class Settings(BaseSettings):
         return {"max_body_bytes": self.max_body_bytes, "max_points": self.max_points,
                 "max_answer_bytes": self.max_answer_bytes, "workers": self.workers,
                 "executor": self.executor, "queue_size": self.queue_size,
-                "request_timeout_s": self.request_timeout_s, "auth": self.auth_enabled}
+                "request_timeout_s": self.request_timeout_s, "auth": self.auth_enabled,
+                "max_maps": self.max_maps, "map_ttl_s": self.map_ttl_s, "map_persistence": self.map_dir is not None}

@@ -17,9 +17,10 @@ import sre
 from api import codec, schema
 from api.errors import InvalidRequestError
 from sre.layers import LAYER_UNITS, GridSpec, layer_names
+from sre.mapping import TerrainMap
 from sre.robot import RobotProfile
 
-__all__ = ["Job", "JobResult", "run_job", "warm_up", "WARM_UP_GRID"]
+__all__ = ["Job", "JobResult", "run_job", "warm_up", "WARM_UP_GRID", "layer_bytes", "check_answer_size"]
 
 WARM_UP_GRID = {"size": [2.0, 2.0], "resolution": 0.2, "yaw_bins": 4}
 """A small grid for the warm-up analysis (imports and first-call costs, not a benchmark)."""
@@ -55,11 +56,11 @@ def run_job(job: Job) -> JobResult:
     names = schema.check_layers(request.layers, layer_names(RobotProfile.from_any(request.robot)))
     spec = GridSpec.from_mapping(request.grid)
     binary = job.response_type == codec.MSGPACK
-    _check_answer_size(layer_bytes(spec, names), binary, job.max_answer_bytes, request.grid is not None)
+    check_answer_size(layer_bytes(spec, names), binary, job.max_answer_bytes, request.grid is not None)
     decode_ms = (time.perf_counter() - t0) * 1e3
 
     analysis = sre.analyze(request.points, **request.analyze_kwargs())
-    _check_answer_size(sum(analysis.layers[n].nbytes for n in names), binary, job.max_answer_bytes,
+    check_answer_size(sum(analysis.layers[n].nbytes for n in names), binary, job.max_answer_bytes,
                        request.grid is not None)
 
     t1 = time.perf_counter()
@@ -92,7 +93,7 @@ def layer_bytes(spec: GridSpec, names: list[str]) -> int:
     return total
 
 
-def _check_answer_size(nbytes: int, binary: bool, limit: int, grid_given: bool) -> None:
+def check_answer_size(nbytes: int, binary: bool, limit: int, grid_given: bool) -> None:
     wire = nbytes if binary else (nbytes + 2) // 3 * 4
     if wire > limit:
         raise InvalidRequestError(
@@ -112,9 +113,11 @@ def warm_up_points() -> np.ndarray:
 
 
 def warm_up() -> dict[str, Any]:
-    """Run one small analysis (so a worker's imports and caches are ready) and return the defaults."""
+    """Run one small map update (an analysis and a fusion: a worker's imports and caches are then ready) and
+    return the defaults."""
     t0 = time.perf_counter()
-    a = sre.analyze(warm_up_points(), grid=WARM_UP_GRID)
+    m = TerrainMap.from_spec(WARM_UP_GRID)           # a map update analyses too, and loads the map's kernels
+    a = m.update(warm_up_points(), stamp=0.0)
     robot = sre.default_robot()
     return {
         "warm_up_ms": round((time.perf_counter() - t0) * 1e3, 3),

@@ -84,7 +84,8 @@ def test_health_ready_info(server):
     assert info["params"]["voxel_size"]["default"] == 0.02 and info["params"]["voxel_size"]["unit"] == "m"
     assert info["limits"] == {"max_body_bytes": 64 * 2**20, "max_points": 2_000_000,
                               "max_answer_bytes": 128 * 2**20, "workers": 2,
-                              "executor": "process", "queue_size": 4, "request_timeout_s": 30.0, "auth": False}
+                              "executor": "process", "queue_size": 4, "request_timeout_s": 30.0, "auth": False,
+                              "max_maps": 32, "map_ttl_s": 3600.0, "map_persistence": False}
     assert info["grid"]["resolution"] == 0.1 and info["point_dtypes"] == ["<f4", "<f8"]
 
 
