@@ -1,12 +1,14 @@
 // sre_client_demo: send one scan to an SRE server, read the layers back, print a summary.
 //
 //   sre_client_demo [--url http://127.0.0.1:8000] [--token T] [--points scan.xyz.f32]
-//                   [--grid SIZE RESOLUTION YAW_BINS] [--check-errors]
+//                   [--grid SIZE RESOLUTION YAW_BINS] [--check-errors] [--map]
 //
 // --points reads raw little-endian float32 x, y, z triples (sensor frame, metres); without it a
 // synthetic scan is made: a level floor 1.7 m below the sensor and a wall with a 1 m doorway
 // 3 m ahead. The sensor sits 1.7 m above the base (sensor_to_base), the base at the origin.
 // --check-errors also sends an N x 2 array and expects the server's 422 (field points.shape).
+// --map then creates a terrain map, adds the scan twice (the second 0.2 m further on), prints the
+// map's summary, checks that an older stamp gets 409 stale_scan, and deletes the map.
 // Exit status: 0 success, 1 an API error, 2 bad usage.
 #include <cmath>
 #include <cstdio>
@@ -81,11 +83,54 @@ void summary(const sre::AnalyzeResult& r) {
   std::printf("\n");
 }
 
+// Create a map, fuse the scan from two poses, check the stale-scan error, delete the map.
+int map_demo(const sre::Client& client, const std::vector<float>& xyz, const std::optional<sre::GridRequest>& grid) {
+  const sre::MapResult made = client.create_map(grid, "odom");
+  std::printf("map: created id=%s frame=%s scans=%lld\n", made.id.c_str(), made.frame_id.c_str(),
+              static_cast<long long>(made.scans));
+  sre::MapScanRequest scan;
+  scan.points = xyz;
+  scan.sensor_to_base.position = {0.0, 0.0, 1.7};
+  scan.layers = {"cost", "observed_count"};
+  sre::MapResult now;
+  for (int k = 0; k < 2; ++k) {
+    scan.pose.position = {0.2 * k, 0.0, 0.0};
+    scan.stamp = 10.0 + 0.1 * k;
+    now = client.add_scan(made.id, scan);
+  }
+  size_t twice = 0;
+  const std::vector<uint8_t> counts_raw = now.layers.at("observed_count").data;   // <u2, little-endian
+  for (size_t i = 0; i + 1 < counts_raw.size(); i += 2)
+    if ((counts_raw[i] | (counts_raw[i + 1] << 8)) == 2) ++twice;
+  std::printf("map: scans=%lld stamp=%.1f known=%lld seen_twice=%zu grid=%lldx%lld origin=(%g, %g) layers=%zu\n",
+              static_cast<long long>(now.scans), now.stamp.value_or(NAN), static_cast<long long>(now.known_cells),
+              twice, static_cast<long long>(now.grid.rows), static_cast<long long>(now.grid.cols), now.grid.origin[0],
+              now.grid.origin[1], now.layer_order.size());
+  scan.stamp = 5.0;
+  try {
+    client.add_scan(made.id, scan);
+    std::printf("stale check: FAILED (an older scan was accepted)\n");
+    return 1;
+  } catch (const sre::ApiError& e) {
+    std::printf("stale check: status=%ld code=%s field=%s\n", e.status, e.code.c_str(), e.field.c_str());
+    if (e.status != 409 || e.code != "stale_scan") return 1;
+  }
+  client.delete_map(made.id);
+  try {
+    client.add_scan(made.id, scan);
+    return 1;
+  } catch (const sre::ApiError& e) {
+    std::printf("deleted: status=%ld code=%s\n", e.status, e.code.c_str());
+    if (e.status != 404) return 1;
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   std::string url = "http://127.0.0.1:8000", token, points_path;
-  bool check_errors = false;
+  bool check_errors = false, map = false;
   std::optional<sre::GridRequest> grid;
   for (int i = 1; i < argc; ++i) {
     const std::string arg = argv[i];
@@ -106,9 +151,10 @@ int main(int argc, char** argv) {
       g.yaw_bins = std::atoi(argv[++i]);
       grid = g;
     } else if (arg == "--check-errors") check_errors = true;
+    else if (arg == "--map") map = true;
     else {
       std::fprintf(stderr, "usage: %s [--url URL] [--token T] [--points FILE] [--grid SIZE RES YAW_BINS] "
-                           "[--check-errors]\n", argv[0]);
+                           "[--check-errors] [--map]\n", argv[0]);
       return 2;
     }
   }
@@ -135,6 +181,7 @@ int main(int argc, char** argv) {
         if (e.status != 422 || e.field != "points.shape") return 1;
       }
     }
+    if (map && map_demo(client, req.points, grid) != 0) return 1;
   } catch (const sre::ApiError& e) {
     std::fprintf(stderr, "sre_client: API error status=%ld code=%s field=%s: %s\n", e.status, e.code.c_str(),
                  e.field.c_str(), e.what());

@@ -136,7 +136,7 @@ void global_init() {
 }
 
 HttpAnswer http(const std::string& url, const std::string* body, const std::string& token, long timeout_ms,
-                long connect_timeout_ms, const char* accept = "application/msgpack") {
+                long connect_timeout_ms, const char* accept = "application/msgpack", const char* method = nullptr) {
   global_init();
   std::unique_ptr<CURL, decltype(&curl_easy_cleanup)> curl(curl_easy_init(), curl_easy_cleanup);
   if (!curl) throw ApiError(0, "transport", "curl_easy_init failed");
@@ -162,6 +162,7 @@ HttpAnswer http(const std::string& url, const std::string* body, const std::stri
     curl_easy_setopt(curl.get(), CURLOPT_POSTFIELDS, body->data());
     curl_easy_setopt(curl.get(), CURLOPT_POSTFIELDSIZE_LARGE, static_cast<curl_off_t>(body->size()));
   }
+  if (method) curl_easy_setopt(curl.get(), CURLOPT_CUSTOMREQUEST, method);
   const CURLcode rc = curl_easy_perform(curl.get());
   if (rc != CURLE_OK) {
     const bool timeout = rc == CURLE_OPERATION_TIMEDOUT;
@@ -193,6 +194,107 @@ bool is_msgpack(const std::string& content_type) {
   }
   // JSON error bodies (GET endpoints) or a proxy's page: keep the text.
   throw ApiError(a.status, "http_" + std::to_string(a.status), a.body.substr(0, 500));
+}
+
+// {dtype: "<f4", shape: [n, cols], data} of row-major floats, little-endian whatever the host.
+void pack_points(Packer& p, const std::vector<float>& points, int cols) {
+  if (cols <= 0 || points.size() % static_cast<size_t>(cols) != 0)
+    throw std::invalid_argument("points.size() must be a multiple of columns");
+  const size_t n = points.size() / static_cast<size_t>(cols);
+  msgpack_pack_map(&p.pk, 3);
+  p.str("dtype");
+  p.str("<f4");
+  p.str("shape");
+  msgpack_pack_array(&p.pk, 2);
+  msgpack_pack_uint64(&p.pk, n);
+  msgpack_pack_int(&p.pk, cols);
+  p.str("data");
+  const size_t nbytes = points.size() * sizeof(float);
+  msgpack_pack_bin(&p.pk, nbytes);
+  if (host_is_little_endian()) {
+    msgpack_pack_bin_body(&p.pk, points.data(), nbytes);
+  } else {
+    std::vector<uint8_t> le(nbytes);
+    for (size_t i = 0; i < points.size(); ++i) {
+      uint8_t b[4];
+      std::memcpy(b, &points[i], 4);
+      le[4 * i] = b[3], le[4 * i + 1] = b[2], le[4 * i + 2] = b[1], le[4 * i + 3] = b[0];
+    }
+    msgpack_pack_bin_body(&p.pk, le.data(), nbytes);
+  }
+}
+
+void pack_names(Packer& p, const std::vector<std::string>& names) {
+  msgpack_pack_array(&p.pk, names.size());
+  for (const std::string& name : names) p.str(name);
+}
+
+void pack_grid(Packer& p, const GridRequest& g) {
+  msgpack_pack_map(&p.pk, 3);
+  p.str("size");
+  const double size[2] = {g.size_x, g.size_y};
+  p.doubles(size, 2);
+  p.str("resolution");
+  msgpack_pack_double(&p.pk, g.resolution);
+  p.str("yaw_bins");
+  msgpack_pack_int(&p.pk, g.yaw_bins);
+}
+
+GridMeta read_grid(const msgpack_object& root) {
+  GridMeta m;
+  const msgpack_object* g = get(root, "grid");
+  if (!g || g->type != MSGPACK_OBJECT_MAP) return m;
+  if (const msgpack_object* f = get(*g, "frame")) m.frame = as_string(*f);
+  m.resolution = as_double(get(*g, "resolution"));
+  m.yaw_bins = as_int(get(*g, "yaw_bins"));
+  if (const msgpack_object* o = get(*g, "origin"); o && o->type == MSGPACK_OBJECT_ARRAY && o->via.array.size == 2)
+    m.origin = {as_double(&o->via.array.ptr[0]), as_double(&o->via.array.ptr[1])};
+  if (const msgpack_object* sh = get(*g, "shape"); sh && sh->type == MSGPACK_OBJECT_ARRAY && sh->via.array.size == 2)
+    m.rows = as_int(&sh->via.array.ptr[0]), m.cols = as_int(&sh->via.array.ptr[1]);
+  return m;
+}
+
+void read_layers(const msgpack_object& root, std::vector<std::string>& order, std::map<std::string, Array>& layers) {
+  const msgpack_object* l = get(root, "layers");
+  if (!l || l->type != MSGPACK_OBJECT_MAP) return;
+  for (uint32_t i = 0; i < l->via.map.size; ++i) {
+    const std::string name = as_string(l->via.map.ptr[i].key);
+    order.push_back(name);
+    layers.emplace(name, decode_array(l->via.map.ptr[i].val, name));
+  }
+}
+
+void read_timings(const msgpack_object& root, std::vector<std::pair<std::string, double>>& out) {
+  const msgpack_object* t = get(root, "timings_ms");
+  if (!t || t->type != MSGPACK_OBJECT_MAP) return;
+  for (uint32_t i = 0; i < t->via.map.size; ++i)
+    out.emplace_back(as_string(t->via.map.ptr[i].key), as_double(&t->via.map.ptr[i].val));
+}
+
+// The msgpack answer of a successful request, or the ApiError of an error answer.
+HttpAnswer expect_msgpack(HttpAnswer a, long ok_status) {
+  if (a.status != ok_status) throw_error_answer(a);
+  if (!is_msgpack(a.content_type))
+    throw ApiError(a.status, "unexpected_response", "answer Content-Type is '" + a.content_type + "'");
+  return a;
+}
+
+MapResult read_map(const std::string& body) {
+  Unpacked doc(body);
+  const msgpack_object& root = doc.root();
+  MapResult r;
+  if (const msgpack_object* v = get(root, "version")) r.version = as_string(*v);
+  if (const msgpack_object* v = get(root, "id")) r.id = as_string(*v);
+  if (const msgpack_object* v = get(root, "frame_id")) r.frame_id = as_string(*v);
+  if (const msgpack_object* v = get(root, "stamp"); v && v->type != MSGPACK_OBJECT_NIL) r.stamp = as_double(v);
+  r.scans = as_int(get(root, "scans"));
+  r.known_cells = as_int(get(root, "known_cells"));
+  if (const msgpack_object* v = get(root, "recommended_mode"); v && v->type == MSGPACK_OBJECT_STR)
+    r.recommended_mode = as_string(*v);
+  r.grid = read_grid(root);
+  read_layers(root, r.layer_order, r.layers);
+  read_timings(root, r.timings_ms);
+  return r;
 }
 
 }  // namespace
@@ -249,37 +351,12 @@ std::string Client::health() const {
 }
 
 AnalyzeResult Client::analyze(const AnalyzeRequest& req) const {
-  const int cols = req.columns;
-  if (cols <= 0 || req.points.size() % static_cast<size_t>(cols) != 0)
-    throw std::invalid_argument("points.size() must be a multiple of columns");
-  const size_t n = req.points.size() / static_cast<size_t>(cols);
-
   Packer p;
   size_t entries = 3 + (req.direction ? 1 : 0) + (req.grid ? 1 : 0) + (req.layers.empty() ? 0 : 1) +
                    (req.frame_id.empty() ? 0 : 1);
   msgpack_pack_map(&p.pk, entries);
   p.str("points");
-  msgpack_pack_map(&p.pk, 3);
-  p.str("dtype");
-  p.str("<f4");
-  p.str("shape");
-  msgpack_pack_array(&p.pk, 2);
-  msgpack_pack_uint64(&p.pk, n);
-  msgpack_pack_int(&p.pk, cols);
-  p.str("data");
-  const size_t nbytes = req.points.size() * sizeof(float);
-  msgpack_pack_bin(&p.pk, nbytes);
-  if (host_is_little_endian()) {
-    msgpack_pack_bin_body(&p.pk, req.points.data(), nbytes);
-  } else {
-    std::vector<uint8_t> le(nbytes);
-    for (size_t i = 0; i < req.points.size(); ++i) {
-      uint8_t b[4];
-      std::memcpy(b, &req.points[i], 4);
-      le[4 * i] = b[3], le[4 * i + 1] = b[2], le[4 * i + 2] = b[1], le[4 * i + 3] = b[0];
-    }
-    msgpack_pack_bin_body(&p.pk, le.data(), nbytes);
-  }
+  pack_points(p, req.points, req.columns);
   p.str("pose");
   p.pose(req.pose);
   p.str("sensor_to_base");
@@ -290,19 +367,11 @@ AnalyzeResult Client::analyze(const AnalyzeRequest& req) const {
   }
   if (req.grid) {
     p.str("grid");
-    msgpack_pack_map(&p.pk, 3);
-    p.str("size");
-    const double size[2] = {req.grid->size_x, req.grid->size_y};
-    p.doubles(size, 2);
-    p.str("resolution");
-    msgpack_pack_double(&p.pk, req.grid->resolution);
-    p.str("yaw_bins");
-    msgpack_pack_int(&p.pk, req.grid->yaw_bins);
+    pack_grid(p, *req.grid);
   }
   if (!req.layers.empty()) {
     p.str("layers");
-    msgpack_pack_array(&p.pk, req.layers.size());
-    for (const std::string& name : req.layers) p.str(name);
+    pack_names(p, req.layers);
   }
   if (!req.frame_id.empty()) {
     p.str("frame_id");
@@ -310,10 +379,7 @@ AnalyzeResult Client::analyze(const AnalyzeRequest& req) const {
   }
   const std::string body(p.buf.data, p.buf.size);
 
-  HttpAnswer a = http(base_url_ + "/v1/analyze", &body, token_, timeout_ms_, connect_timeout_ms_);
-  if (a.status != 200) throw_error_answer(a);
-  if (!is_msgpack(a.content_type))
-    throw ApiError(a.status, "unexpected_response", "answer Content-Type is '" + a.content_type + "'");
+  HttpAnswer a = expect_msgpack(http(base_url_ + "/v1/analyze", &body, token_, timeout_ms_, connect_timeout_ms_), 200);
 
   Unpacked doc(a.body);
   const msgpack_object& root = doc.root();
@@ -333,33 +399,64 @@ AnalyzeResult Client::analyze(const AnalyzeRequest& req) const {
       r.modes.push_back(s);
     }
   }
-  if (const msgpack_object* g = get(root, "grid"); g && g->type == MSGPACK_OBJECT_MAP) {
-    if (const msgpack_object* f = get(*g, "frame")) r.grid_frame = as_string(*f);
-    r.resolution = as_double(get(*g, "resolution"));
-    r.yaw_bins = as_int(get(*g, "yaw_bins"));
-    if (const msgpack_object* o = get(*g, "origin"); o && o->type == MSGPACK_OBJECT_ARRAY && o->via.array.size == 2)
-      r.origin = {as_double(&o->via.array.ptr[0]), as_double(&o->via.array.ptr[1])};
-    if (const msgpack_object* s = get(*g, "shape"); s && s->type == MSGPACK_OBJECT_ARRAY && s->via.array.size == 2)
-      r.rows = as_int(&s->via.array.ptr[0]), r.cols = as_int(&s->via.array.ptr[1]);
-  }
+  const GridMeta g = read_grid(root);
+  r.grid_frame = g.frame, r.resolution = g.resolution, r.origin = g.origin;
+  r.rows = g.rows, r.cols = g.cols, r.yaw_bins = g.yaw_bins;
   if (const msgpack_object* stats = get(root, "stats")) {
     if (const msgpack_object* pts = get(*stats, "points")) {
       r.points_raw = as_int(get(*pts, "raw"));
       r.points_filtered = as_int(get(*pts, "filtered"));
     }
   }
-  if (const msgpack_object* layers = get(root, "layers"); layers && layers->type == MSGPACK_OBJECT_MAP) {
-    for (uint32_t i = 0; i < layers->via.map.size; ++i) {
-      const std::string name = as_string(layers->via.map.ptr[i].key);
-      r.layer_order.push_back(name);
-      r.layers.emplace(name, decode_array(layers->via.map.ptr[i].val, name));
-    }
-  }
-  if (const msgpack_object* t = get(root, "timings_ms"); t && t->type == MSGPACK_OBJECT_MAP) {
-    for (uint32_t i = 0; i < t->via.map.size; ++i)
-      r.timings_ms.emplace_back(as_string(t->via.map.ptr[i].key), as_double(&t->via.map.ptr[i].val));
-  }
+  read_layers(root, r.layer_order, r.layers);
+  read_timings(root, r.timings_ms);
   return r;
+}
+
+MapResult Client::create_map(const std::optional<GridRequest>& grid, const std::string& frame_id) const {
+  Packer p;
+  msgpack_pack_map(&p.pk, (grid ? 1 : 0) + (frame_id.empty() ? 0 : 1));
+  if (grid) {
+    p.str("grid");
+    pack_grid(p, *grid);
+  }
+  if (!frame_id.empty()) {
+    p.str("frame_id");
+    p.str(frame_id);
+  }
+  const std::string body(p.buf.data, p.buf.size);
+  return read_map(expect_msgpack(http(base_url_ + "/v1/maps", &body, token_, timeout_ms_, connect_timeout_ms_), 201)
+                      .body);
+}
+
+MapResult Client::add_scan(const std::string& map_id, const MapScanRequest& req) const {
+  Packer p;
+  msgpack_pack_map(&p.pk, 4 + (req.direction ? 1 : 0) + (req.layers.empty() ? 0 : 1));
+  p.str("points");
+  pack_points(p, req.points, 3);
+  p.str("pose");
+  p.pose(req.pose);
+  p.str("sensor_to_base");
+  p.pose(req.sensor_to_base);
+  p.str("stamp");
+  msgpack_pack_double(&p.pk, req.stamp);
+  if (req.direction) {
+    p.str("direction");
+    msgpack_pack_double(&p.pk, *req.direction);
+  }
+  if (!req.layers.empty()) {
+    p.str("layers");
+    pack_names(p, req.layers);
+  }
+  const std::string body(p.buf.data, p.buf.size);
+  const std::string url = base_url_ + "/v1/maps/" + map_id + "/scans";
+  return read_map(expect_msgpack(http(url, &body, token_, timeout_ms_, connect_timeout_ms_), 200).body);
+}
+
+void Client::delete_map(const std::string& map_id) const {
+  HttpAnswer a = http(base_url_ + "/v1/maps/" + map_id, nullptr, token_, timeout_ms_, connect_timeout_ms_,
+                      "application/msgpack", "DELETE");
+  if (a.status != 204) throw_error_answer(a);
 }
 
 }  // namespace sre

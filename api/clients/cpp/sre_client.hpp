@@ -10,6 +10,11 @@
 //   req.sensor_to_base.position = {0, 0, 1.7};
 //   sre::AnalyzeResult res = client.analyze(req);   // throws sre::ApiError
 //   const sre::Array& cost = res.layers.at("cost"); // <f4 [rows, cols], NaN = unknown
+//
+// Terrain maps (scans fused into one rolling map, /v1/maps):
+//   sre::MapResult map = client.create_map();       // default grid: 20 m x 20 m at 0.1 m
+//   sre::MapScanRequest scan;  scan.points = xyz;  scan.stamp = 12.5;  scan.layers = {"cost"};
+//   sre::MapResult now = client.add_scan(map.id, scan);   // returned = the scan is in the map
 #pragma once
 
 #include <array>
@@ -28,7 +33,7 @@ class ApiError : public std::runtime_error {
  public:
   ApiError(long status, std::string code, const std::string& message, std::string field = "")
       : std::runtime_error(message), status(status), code(std::move(code)), field(std::move(field)) {}
-  long status;        // HTTP status: 400, 401, 413, 415, 422, 429, 500, 503, 504; 0 = no answer
+  long status;        // HTTP status: 400, 401, 404, 409, 413, 415, 422, 429, 500, 503, 504; 0 = no answer
   std::string code;   // undecodable, unauthorized, body_too_large, too_many_points, invalid, queue_full, ...
   std::string field;  // the offending request key (e.g. "points.shape"), may be empty
 };
@@ -90,6 +95,34 @@ struct AnalyzeResult {
   std::vector<std::pair<std::string, double>> timings_ms;
 };
 
+// Grid metadata of an answer: origin = outer corner of cell (0, 0) [m]; shape = rows (y), cols (x).
+struct GridMeta {
+  std::string frame;
+  double resolution = 0.0;
+  std::array<double, 2> origin{0.0, 0.0};
+  int64_t rows = 0, cols = 0, yaw_bins = 0;
+};
+
+struct MapScanRequest {
+  std::vector<float> points;            // N * 3 floats x, y, z [m], sensor frame, row-major
+  Pose pose;                            // T_world_base in the map's world frame
+  Pose sensor_to_base;                  // T_base_sensor
+  std::optional<double> direction;      // world yaw of motion [rad]; default the base's yaw
+  double stamp = 0.0;                   // acquisition time [s]; scans must come in stamp order
+  std::vector<std::string> layers;      // map layers to return; empty = none
+};
+
+struct MapResult {
+  std::string version, id, frame_id;
+  std::optional<double> stamp;          // newest scan applied [s]; empty before the first
+  int64_t scans = 0, known_cells = 0;
+  GridMeta grid;
+  std::optional<std::string> recommended_mode;  // after add_scan: the scan's own recommendation
+  std::vector<std::string> layer_order;
+  std::map<std::string, Array> layers;
+  std::vector<std::pair<std::string, double>> timings_ms;
+};
+
 class Client {
  public:
   // base_url like "http://127.0.0.1:8000"; token = bearer token when the server has auth on.
@@ -97,6 +130,11 @@ class Client {
                   long connect_timeout_ms = 5000);
   AnalyzeResult analyze(const AnalyzeRequest& request) const;  // POST /v1/analyze; throws ApiError
   std::string health() const;                                  // GET /v1/health (JSON text); throws ApiError
+  // POST /v1/maps: a new, empty map (grid default 20 m x 20 m at 0.1 m; frame_id default "world").
+  MapResult create_map(const std::optional<GridRequest>& grid = std::nullopt, const std::string& frame_id = "") const;
+  // POST /v1/maps/{id}/scans: fuse one scan; throws ApiError (409 stale_scan, 404 map_not_found, ...).
+  MapResult add_scan(const std::string& map_id, const MapScanRequest& scan) const;
+  void delete_map(const std::string& map_id) const;            // DELETE /v1/maps/{id}
 
  private:
   std::string base_url_, token_;

@@ -6,7 +6,8 @@
 # 1. installs cmake, g++, pkg-config, libcurl4-openssl-dev and msgpack-c's -dev package when
 #    missing (apt-get, as root); 2. builds with cmake in a temporary directory; 3. starts
 #    `python -m service --port 0` (auth on, one worker) and waits until /v1/ready; 4. runs the
-#    client (a scan, then an N x 2 scan that must come back 422) and checks its summary;
+#    client (a scan, then an N x 2 scan that must come back 422, then a terrain map: create, two
+#    scans, an older one that must come back 409, delete) and checks its summary;
 #    5. stops the server. Every step is bounded by `timeout`; exit status 0 = pass.
 set -euo pipefail
 
@@ -97,7 +98,7 @@ fail() { log "FAILED: $*"; echo "--- client output"; cat "$WORK/out.txt"; echo "
 if timeout 60 "$CLIENT" --url "$URL" >"$WORK/out.txt" 2>&1; then fail "accepted without a token"; fi
 grep -q "status=401 code=unauthorized" "$WORK/out.txt" || fail "no 401 without a token"
 
-timeout 120 "$CLIENT" --url "$URL" --token "$TOKEN" --check-errors >"$WORK/out.txt" 2>&1 || fail "client exit status $?"
+timeout 120 "$CLIENT" --url "$URL" --token "$TOKEN" --check-errors --map >"$WORK/out.txt" 2>&1 || fail "client exit status $?"
 cat "$WORK/out.txt"
 grep -q '^health: {"status":"alive"' "$WORK/out.txt" || fail "health"
 grep -q "^recommended_mode: walk$" "$WORK/out.txt" || fail "walk not recommended in front of an open doorway"
@@ -107,6 +108,11 @@ grep -q "^layers: 14$" "$WORK/out.txt" || fail "layer count"
 grep -Eq "^  feasible/walk +\|u1 16x100x100$" "$WORK/out.txt" || fail "feasible/walk layer"
 grep -Eq "^cost: cells=10000 known=[1-9][0-9]* " "$WORK/out.txt" || fail "no known cost cell"
 grep -q "^error check: status=422 code=invalid field=points.shape$" "$WORK/out.txt" || fail "422 for N x 2"
+grep -Eq "^map: created id=[0-9a-f]{32} frame=odom scans=0$" "$WORK/out.txt" || fail "map creation"
+grep -Eq "^map: scans=2 stamp=10.1 known=[1-9][0-9]* seen_twice=[1-9][0-9]* grid=200x200 origin=\(-9.8, -10\) layers=2$" \
+    "$WORK/out.txt" || fail "map after two scans"
+grep -q "^stale check: status=409 code=stale_scan field=stamp$" "$WORK/out.txt" || fail "409 for an older scan"
+grep -q "^deleted: status=404 code=map_not_found$" "$WORK/out.txt" || fail "404 after delete"
 curl -sf --max-time 5 "$URL/v1/health" >/dev/null || fail "health after the error"
 
 # 5. (cleanup) stops the server.
