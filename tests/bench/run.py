@@ -22,6 +22,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from .bench_map import render as map_render
 from .bench_stats import (STAGES, TARGETS, fit_exponent, fmt_ms, format_table, local_exponents, stage_stats,
                           summarize)
 from .bench_workloads import (SCALING_TARGETS, Workload, data_dir, planner_workload, real_workloads, repo_root,
@@ -496,6 +497,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--timeout-s", type=float, default=None, help="limit per child process [s]")
     ap.add_argument("--no-service", action="store_true")
     ap.add_argument("--no-planner", action="store_true")
+    ap.add_argument("--no-map", action="store_true", help="do not time terrain-map updates (tests.bench.bench_map)")
     ap.add_argument("--out", type=Path, default=None, help="JSON path (default bench-results/bench.json)")
     ap.add_argument("--compare", type=Path, default=None, help="an earlier bench.json: compare results and times")
     a = ap.parse_args(argv)
@@ -577,9 +579,25 @@ def main(argv: list[str] | None = None) -> int:
     if opts.compare:
         result["compare"] = _compare(opts.compare, results, opts.core_settings[0])
     text = render(result)
+    if not opts.no_map and (not opts.only or "map" in opts.only):
+        result["map"] = _map_updates(opts)
+        text += "\n\n" + (map_render(result["map"]) if "median_ms" in result["map"] else
+                           f"Terrain map update: FAILED {result['map'].get('error')}")
     out_path.write_text(json.dumps(result, indent=1, default=repr))
     print(text)
     return 0
+
+
+def _map_updates(opts: argparse.Namespace) -> dict[str, Any]:
+    """Terrain-map updates (:mod:`tests.bench.bench_map`) in a fresh child process with every core."""
+    _log("terrain map updates")
+    cmd = [sys.executable, "-m", "tests.bench.bench_map", "--json", "--updates", str(max(3, 2 * opts.runs + 2))]
+    try:
+        out = subprocess.run(cmd, cwd=repo_root(), env=_child_env("all"), capture_output=True, text=True,
+                             timeout=opts.timeout_s, check=True)
+    except (subprocess.CalledProcessError, subprocess.TimeoutExpired) as exc:
+        return {"error": f"{type(exc).__name__}: {getattr(exc, 'stderr', '') or exc}"[-2000:]}
+    return json.loads(out.stdout)
 
 
 def _service_and_planner(tmp: Path, opts: argparse.Namespace,
