@@ -11,12 +11,8 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 __all__ = ["cone_counts"]
-
-_BRUTE_FORCE_TARGETS = 64
-"""Up to this many targets the cone is found by a dot product with every return, beyond by a k-d tree."""
 
 
 def cone_counts(points: NDArray[np.float64], origin: NDArray[np.float64], targets: NDArray[np.float64],
@@ -65,18 +61,47 @@ def cone_counts(points: NDArray[np.float64], origin: NDArray[np.float64], target
     farther = np.zeros(n_t, dtype=np.int64)
     if len(r_pts) == 0 or n_t == 0:
         return in_cone, nearer, farther, u_t
-    u_pts = d_pts / r_pts[:, None]
     chord = 2.0 * math.sin(math.radians(cone_deg) / 2.0)
-    if n_t <= _BRUTE_FORCE_TARGETS:      # a few targets: one matrix product beats building a k-d tree
-        owner, flat = np.nonzero(u_t @ u_pts.T >= 1.0 - 0.5 * chord * chord)
-        in_cone = np.bincount(owner, minlength=n_t).astype(np.int64)
-    else:
-        hits = cKDTree(u_pts).query_ball_point(u_t, chord)
-        in_cone = np.fromiter((len(h) for h in hits), dtype=np.int64, count=n_t)
-        flat = np.concatenate([np.asarray(h, dtype=np.int64) for h in hits if len(h)]) if in_cone.sum() else None
-        owner = np.repeat(np.arange(n_t), in_cone)
+    owner, flat = _pairs_within(d_pts / r_pts[:, None], u_t, chord)
+    in_cone = np.bincount(owner, minlength=n_t).astype(np.int64)
     if in_cone.sum():
         r_hit, r_own = r_pts[flat], r_t[owner]
         nearer = np.bincount(owner, weights=r_hit < r_own - tolerance, minlength=n_t).astype(np.int64)
         farther = np.bincount(owner, weights=r_hit > r_own + tolerance, minlength=n_t).astype(np.int64)
     return in_cone, nearer, farther, u_t
+
+
+def _pairs_within(u_pts: NDArray[np.float64], u_t: NDArray[np.float64],
+                  chord: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(target, point) index pairs with ``|u_pts[point] - u_t[target]| <= chord``, sorted by target, then point.
+
+    The unit vectors are hashed into cubes of edge `chord`: a point within `chord` of a target
+    lies in one of the 27 cubes around the target's, so only those are compared (the same
+    pairs as a k-d tree's ball query, without building one per scan).
+
+    >>> u = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [np.cos(0.01), np.sin(0.01), 0.0]])
+    >>> [a.tolist() for a in _pairs_within(u, np.array([[1.0, 0.0, 0.0]]), 0.02)]
+    [[0, 0], [0, 2]]
+    """
+    if len(u_pts) == 0 or len(u_t) == 0:
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+    span = int(math.floor(2.0 / chord)) + 3                      # cube coordinates of the unit sphere, offset
+    cell_p = np.floor(u_pts / chord).astype(np.int64) + (span // 2)
+    key_p = (cell_p[:, 0] * span + cell_p[:, 1]) * span + cell_p[:, 2]
+    order = np.argsort(key_p, kind="stable")
+    sorted_keys = key_p[order]
+    cell_t = np.floor(u_t / chord).astype(np.int64) + (span // 2)
+    d = np.arange(-1, 2)
+    offsets = ((d[:, None, None] * span + d[None, :, None]) * span + d[None, None, :]).ravel()   # (27,)
+    key_t = ((cell_t[:, 0] * span + cell_t[:, 1]) * span + cell_t[:, 2])[:, None] + offsets[None, :]
+    lo = np.searchsorted(sorted_keys, key_t, side="left").ravel()
+    hi = np.searchsorted(sorted_keys, key_t, side="right").ravel()
+    counts = hi - lo
+    owner = np.repeat(np.repeat(np.arange(len(u_t)), offsets.size), counts)
+    starts = np.repeat(lo - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    cand = order[np.arange(counts.sum()) + starts]
+    diff = u_pts[cand] - u_t[owner]
+    keep = np.einsum("ij,ij->i", diff, diff) <= chord * chord
+    owner, cand = owner[keep], cand[keep]
+    by = np.lexsort((cand, owner))
+    return owner[by], cand[by]
