@@ -119,7 +119,6 @@ from typing import Any, Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import fftconvolve
 
 from .errors import InvalidInputError, InvalidParameterError
 from .robot import Mode, RobotProfile
@@ -585,6 +584,8 @@ def _erode_fft(ok: NDArray[np.bool_], kernels: NDArray[np.bool_]) -> NDArray[np.
     rasterise alike), by FFT in single precision for all of them at once: the counts are
     small integers, so thresholding at 0.5 is exact.
     """
+    from scipy.signal import fftconvolve    # the reference only: scipy.signal takes ~0.5 s to import
+
     n, hh, _ = kernels.shape
     h = hh // 2
     rows, cols = ok.shape
