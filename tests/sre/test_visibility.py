@@ -1,0 +1,38 @@
+"""Lines of sight (sre._visibility): the cone neighbours equal a k-d tree's ball query; counts by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from sre._visibility import _pairs_within, cone_counts
+
+
+def _unit(a):
+    return a / np.linalg.norm(a, axis=1)[:, None]
+
+
+@pytest.mark.parametrize("n, t, chord", [(5000, 300, 0.035), (300, 2000, 0.2), (40, 10, 1.5), (20000, 50, 0.003)])
+def test_cone_pairs_equal_a_ball_query(n, t, chord):
+    rng = np.random.default_rng(1234)
+    pts = _unit(rng.normal(size=(n, 3)))
+    targets = _unit(np.concatenate([rng.normal(size=(t // 2, 3)), pts[: t - t // 2] + 1e-3 * rng.normal(size=(t - t // 2, 3))]))
+    owner, flat = _pairs_within(pts, targets, chord)
+    hits = cKDTree(pts).query_ball_point(targets, chord)
+    assert owner.tolist() == np.repeat(np.arange(len(targets)), [len(h) for h in hits]).tolist()
+    assert flat.tolist() == [i for h in hits for i in sorted(h)]
+
+
+def test_cone_counts_by_hand():
+    # From the origin, a target 3 m along +x; returns at 2 m and 4 m along +x (in the cone), one 1 degree off at
+    # 3.05 m (in the cone, neither nearer nor farther by more than 0.1 m), one 5 degrees off (outside).
+    off = lambda deg, r: [r * math.cos(math.radians(deg)), r * math.sin(math.radians(deg)), 0.0]  # noqa: E731
+    pts = np.array([[2.0, 0, 0], [4.0, 0, 0], off(1.0, 3.05), off(5.0, 3.0)])
+    n, near, far, u = cone_counts(pts, np.zeros(3), np.array([[3.0, 0, 0], [0, 0, 5.0]]), 2.0, 0.1)
+    assert n.tolist() == [3, 0] and near.tolist() == [1, 0] and far.tolist() == [1, 0]
+    assert u.tolist() == [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    empty = cone_counts(np.empty((0, 3)), np.zeros(3), np.array([[1.0, 0, 0]]), 2.0, 0.1)
+    assert [a.tolist() for a in empty[:3]] == [[0], [0], [0]]
