@@ -19,7 +19,8 @@ def _unit(a):
 def test_cone_pairs_equal_a_ball_query(n, t, chord):
     rng = np.random.default_rng(1234)
     pts = _unit(rng.normal(size=(n, 3)))
-    targets = _unit(np.concatenate([rng.normal(size=(t // 2, 3)), pts[: t - t // 2] + 1e-3 * rng.normal(size=(t - t // 2, 3))]))
+    near = pts[: min(n, t - t // 2)]                   # half of the targets right next to returns
+    targets = _unit(np.concatenate([rng.normal(size=(t // 2, 3)), near + 1e-3 * rng.normal(size=near.shape)]))
     owner, flat = _pairs_within(pts, targets, chord)
     hits = cKDTree(pts).query_ball_point(targets, chord)
     assert owner.tolist() == np.repeat(np.arange(len(targets)), [len(h) for h in hits]).tolist()
