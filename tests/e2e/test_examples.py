@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -19,8 +20,6 @@ def test_map_example_plans_back_where_one_scan_cannot(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "plan back to the start on the map: solved=True" in out.stdout
     assert "the same on the last scan alone:   solved=False (invalid_start)" in out.stdout
-    import re
-
     scan, known = (int(v) for v in re.search(r"last scan (\d+)%, map (\d+)%", out.stdout).groups())
     assert scan < 20 and known > 80
     for name in ("scan_cost", "map_cost", "map_seen"):
