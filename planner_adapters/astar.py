@@ -57,10 +57,11 @@ from scipy.sparse.csgraph import breadth_first_order, dijkstra
 
 from sre.errors import InvalidParameterError
 
+from . import _lattice_kernels as _kernels
 from .planning import CostModel, Plan, PlanningGrid, _Problem, path_cost, wrap_angle
 
-__all__ = ["StateGraph", "SearchResult", "build_graph", "heuristic", "search", "lattice_path_cost", "solve",
-           "MAX_NODES", "MOVES"]
+__all__ = ["StateGraph", "SearchResult", "build_graph", "relaxed_layers", "heuristic", "relaxed_heuristic", "search",
+           "lattice_path_cost", "lattice_plan", "solve", "MAX_NODES", "MOVES", "IMPLEMENTATIONS"]
 
 MAX_NODES = 20_000_000
 """Largest lattice (modes x yaw bins x rows x cols) A* builds; beyond, coarsen the grid."""
@@ -70,6 +71,9 @@ _LIMIT_GROWTH = 4.0
 _FIRST_LIMIT_FRACTION = 0.1   # first round's limit, in units of the largest reduced edge weight
 _MAX_ROUNDS = 12              # then one unlimited Dijkstra run
 _NO_PRED = -9999          # scipy's "no predecessor"
+IMPLEMENTATIONS = ("fast", "reference")
+"""Values of the ``implementation`` option: the numba search (default) or the csgraph one."""
+_STATUS = {_kernels.SOLVED: "solved", _kernels.NO_PATH: "no_path", _kernels.TIMEOUT: "timeout"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,27 +184,45 @@ def build_graph(grid: PlanningGrid, model: CostModel, potential: NDArray[np.floa
     return StateGraph(matrix, (M, K, R, C))
 
 
+def relaxed_layers(grid: PlanningGrid) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """The x-y grid relaxed over modes and headings: ``open`` (rows, cols) bool (some mode stands
+    on the cell in some bin) and ``cheapest`` (rows, cols) float64 (the cheapest such mode's
+    ``cost/<m>``; NaN where not open)."""
+    standing = grid.feasible.any(axis=1)                                  # (M, R, C)
+    open_xy = standing.any(axis=0)
+    cheapest = np.where(standing, np.where(np.isfinite(grid.cost), grid.cost, np.inf), np.inf).min(axis=0)
+    return open_xy, np.where(open_xy, cheapest, np.nan)
+
+
 def heuristic(grid: PlanningGrid, model: CostModel, goal_cell: tuple[int, int], goal_bin: int) -> NDArray[np.float64]:
     """The consistent potential ``h`` of every (k, i, j), shape (K, rows, cols); inf = cannot reach the goal.
 
     ``h = h_xy(i, j) + turn_cost * bins(k, goal_bin)``: ``h_xy`` is the exact cost to the goal
-    cell on the *relaxed* x-y grid (a cell is open when some mode stands on it in some bin,
-    its cost the cheapest such mode's; 8-connected, no corner cutting), found by one
-    Dijkstra run from the goal; ``bins`` counts the yaw bins between ``k`` and the goal's.
-    Every lattice move maps to a relaxed move costing no more (or to staying put), and a
-    turn changes ``bins`` by one, so ``h`` is consistent.
+    cell on the *relaxed* x-y grid (:func:`relaxed_layers`: a cell is open when some mode
+    stands on it in some bin, its cost the cheapest such mode's; 8-connected, no corner
+    cutting), found by one Dijkstra run from the goal; ``bins`` counts the yaw bins between
+    ``k`` and the goal's. Every lattice move maps to a relaxed move costing no more (or to
+    staying put), and a turn changes ``bins`` by one, so ``h`` is consistent. This is the
+    reference (``scipy.sparse.csgraph``); the fast path computes ``h_xy`` with
+    :func:`relaxed_heuristic`.
     """
     _, K, R, C = grid.feasible.shape
-    standing = grid.feasible.any(axis=1)                                  # (M, R, C)
-    open_xy = standing.any(axis=0)
-    cheapest = np.where(standing, np.where(np.isfinite(grid.cost), grid.cost, np.inf), np.inf).min(axis=0)
+    open_xy, cheapest = relaxed_layers(grid)
     relaxed = PlanningGrid(grid.frame, grid.resolution, grid.origin, grid.shape, 1, ("relaxed",),
-                           open_xy[None, None], np.where(open_xy, cheapest, np.nan)[None])
+                           open_xy[None, None], cheapest[None])
     g2 = build_graph(relaxed, CostModel(model.length_weight, model.cost_weight, 0.0, math.inf))
     h_xy = dijkstra(g2.matrix, directed=True, indices=int(goal_cell[0]) * C + int(goal_cell[1])).reshape(R, C)
     dk = np.abs(np.arange(K) - goal_bin)
     bins = np.minimum(dk, K - dk)
     return h_xy[None] + model.turn_cost * bins[:, None, None]
+
+
+def relaxed_heuristic(grid: PlanningGrid, model: CostModel, cell: tuple[int, int]) -> NDArray[np.float64]:
+    """``h_xy`` of :func:`heuristic` (rows, cols), the exact relaxed cost to (or from: the grid
+    is symmetric) `cell`, by a numba Dijkstra run; inf = unreachable."""
+    open_xy, cheapest = relaxed_layers(grid)
+    return _kernels.relaxed_costs(open_xy, cheapest, model.length_weight, model.cost_weight, grid.resolution,
+                                  int(cell[0]), int(cell[1]))
 
 
 @dataclass(frozen=True)
@@ -279,13 +301,20 @@ def lattice_path_cost(grid: PlanningGrid, model: CostModel, m: NDArray[np.intp],
 def solve(problem: _Problem, kind: str, time_limit: float | None, options: Mapping[str, Any]) -> Plan:
     """Run A* on a checked problem (called by :func:`planner_adapters.planning.plan`).
 
-    Options: ``max_nodes`` (int, default :data:`MAX_NODES`). ``time_limit`` None = no limit
-    (the search always ends: the lattice is finite).
+    Options: ``max_nodes`` (int, default :data:`MAX_NODES`); ``implementation``
+    (:data:`IMPLEMENTATIONS`, default ``"fast"``: the numba search of the module docstring;
+    ``"reference"``: the ``scipy.sparse.csgraph`` one). ``time_limit`` None = no limit (the
+    search always ends: the lattice is finite).
     """
     t0 = time.perf_counter()
-    unknown = sorted(set(options) - {"max_nodes"})
+    unknown = sorted(set(options) - {"max_nodes", "implementation"})
     if unknown:
-        raise InvalidParameterError(f"unknown A* option(s): {', '.join(unknown)}; known: max_nodes", field="options")
+        raise InvalidParameterError(f"unknown A* option(s): {', '.join(unknown)}; known: max_nodes, implementation",
+                                    field="options")
+    impl = options.get("implementation", "fast")
+    if impl not in IMPLEMENTATIONS:
+        raise InvalidParameterError(f"`implementation` must be one of {IMPLEMENTATIONS}, got {impl!r}",
+                                    field="options.implementation")
     grid, model = problem.grid, problem.model
     M, K, R, C = grid.feasible.shape
     max_nodes = int(options.get("max_nodes", MAX_NODES))
@@ -296,22 +325,53 @@ def solve(problem: _Problem, kind: str, time_limit: float | None, options: Mappi
     (si,), (sj,) = grid.cells([problem.start[:2]])
     (gi,), (gj,) = grid.cells([problem.goal[:2]])
     sk, gk = int(grid.bins(problem.start[2])), int(grid.bins(problem.goal[2]))
-    h = heuristic(grid, model, (int(gi), int(gj)), gk)
-    stats: dict[str, Any] = {"states": M * K * R * C, "heuristic_s": time.perf_counter() - t0}
-    if not np.isfinite(h[sk, si, sj]):
-        stats["edges"] = 0
-        return Plan.failed(kind, "no_path", grid.frame, time.perf_counter() - t0, stats)
-    t1 = time.perf_counter()
-    graph = build_graph(grid, model, potential=h)
-    stats.update(edges=int(graph.matrix.nnz), build_s=time.perf_counter() - t1)
-    t2 = time.perf_counter()
-    sources = np.atleast_1d(graph.node(list(problem.start_modes), sk, si, sj))
-    targets = np.atleast_1d(graph.node(list(problem.goal_modes), gk, gi, gj))
-    res = search(graph, sources, targets, deadline=deadline)
-    stats.update(search_s=time.perf_counter() - t2, rounds=res.rounds, settled=res.settled)
-    if res.nodes is None:
-        return Plan.failed(kind, res.status, grid.frame, time.perf_counter() - t0, stats)
-    m, k, i, j = graph.state(res.nodes)
+    stats: dict[str, Any] = {"states": M * K * R * C, "implementation": impl}
+    shape = (M, K, R, C)
+    sources = np.atleast_1d(np.ravel_multi_index((list(problem.start_modes), sk, si, sj), shape)).astype(np.int64)
+    if impl == "reference":
+        h = heuristic(grid, model, (int(gi), int(gj)), gk)
+        stats["heuristic_s"] = time.perf_counter() - t0
+        if not np.isfinite(h[sk, si, sj]):
+            stats["edges"] = 0
+            return Plan.failed(kind, "no_path", grid.frame, time.perf_counter() - t0, stats)
+        t1 = time.perf_counter()
+        graph = build_graph(grid, model, potential=h)
+        stats.update(edges=int(graph.matrix.nnz), build_s=time.perf_counter() - t1)
+        t2 = time.perf_counter()
+        targets = np.atleast_1d(graph.node(list(problem.goal_modes), gk, gi, gj))
+        res = search(graph, sources, targets, deadline=deadline)
+        stats.update(search_s=time.perf_counter() - t2, rounds=res.rounds, settled=res.settled)
+        nodes, status = res.nodes, res.status
+    else:
+        hxy = relaxed_heuristic(grid, model, (int(gi), int(gj)))
+        stats["heuristic_s"] = time.perf_counter() - t0
+        if not np.isfinite(hxy[si, sj]):
+            return Plan.failed(kind, "no_path", grid.frame, time.perf_counter() - t0, stats)
+        t2 = time.perf_counter()
+        goal_modes = np.zeros(M, dtype=bool)
+        goal_modes[list(problem.goal_modes)] = True
+        code, path, settled = _kernels.astar(np.ascontiguousarray(grid.feasible), _finite_cost(grid), hxy, gk, int(gi), int(gj), goal_modes,
+                                             sources, model.length_weight, model.cost_weight, grid.resolution,
+                                             model.turn_cost, model.switch_cost, deadline)
+        stats.update(search_s=time.perf_counter() - t2, settled=int(settled))
+        nodes, status = (path if code == _kernels.SOLVED else None), _STATUS[code]
+    if nodes is None:
+        return Plan.failed(kind, status, grid.frame, time.perf_counter() - t0, stats)
+    return lattice_plan(problem, kind, np.unravel_index(nodes, shape), stats, t0)
+
+
+def lattice_plan(problem: _Problem, kind: str, states: tuple[NDArray[np.intp], ...], stats: dict[str, Any],
+                 t0: float) -> Plan:
+    """The :class:`Plan` of a lattice path ``states = (m, k, i, j)`` (start state first).
+
+    Waypoints are the cell centres and bin headings of the states, except that the states
+    on the start (goal) cell take the start (goal) x-y, and the first (last) the start
+    (goal) heading. ``stats["lattice_cost"]`` is the lattice cost of the states.
+    """
+    grid, model = problem.grid, problem.model
+    m, k, i, j = (np.asarray(a, dtype=np.intp) for a in states)
+    (si,), (sj,) = grid.cells([problem.start[:2]])
+    (gi,), (gj,) = grid.cells([problem.goal[:2]])
     stats["lattice_cost"] = lattice_path_cost(grid, model, m, k, i, j)
     xy = grid.centres(i, j)
     yaw = grid.bin_yaw(k)
@@ -324,6 +384,11 @@ def solve(problem: _Problem, kind: str, time_limit: float | None, options: Mappi
     modes = tuple(grid.modes[q] for q in m)
     cost = path_cost(grid, waypoints, m, model)       # = lattice_cost when start and goal are cell centres
     return Plan(True, waypoints, modes, cost, kind, "solved", grid.frame, time.perf_counter() - t0, stats)
+
+
+def _finite_cost(grid: PlanningGrid) -> NDArray[np.float64]:
+    """``grid.cost`` with NaN (never read: those states are infeasible) as 0, C-contiguous."""
+    return np.ascontiguousarray(np.where(np.isfinite(grid.cost), grid.cost, 0.0))
 
 
 def _run_length(i: NDArray[np.intp], j: NDArray[np.intp], ci: int, cj: int) -> int:

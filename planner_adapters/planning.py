@@ -436,8 +436,33 @@ def path_cost(grid: PlanningGrid | Any, waypoints: ArrayLike, modes: Sequence[st
     g = read_answer(grid)
     model = model or CostModel()
     w, m = _as_path(g, waypoints, modes)
-    return float(sum(segment_cost(g, model, w[q], w[q + 1], int(m[q]), int(m[q + 1]))
-                     for q in range(len(w) - 1)))
+    return float(sum(_segment_costs(g, model, w, m).tolist()))
+
+
+def _segment_costs(grid: PlanningGrid, model: CostModel, w: NDArray[np.float64], m: NDArray[np.int64]
+                   ) -> NDArray[np.float64]:
+    """:func:`segment_cost` of every segment of the path ``w`` (N, 3), ``m`` (N,), without a loop."""
+    if w.shape[0] < 2:
+        return np.zeros(0)
+    a, b, ma, mb = w[:-1], w[1:], m[:-1], m[1:]
+    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    d = np.hypot(dx, dy)
+    total = model.length_weight * d + model.turn_cost * np.abs(wrap_angle(b[:, 2] - a[:, 2])) / grid.bin_width
+    total = total + np.where(ma != mb, model.switch_cost, 0.0)
+    if model.cost_weight > 0:
+        seg = np.flatnonzero(d > 0)
+        n = 2 * np.maximum(1, np.ceil(d[seg] / grid.resolution - 1e-9).astype(np.int64))
+        starts = np.concatenate([[0], np.cumsum(n)[:-1]])
+        owner = np.repeat(np.arange(seg.size), n)
+        t = (np.arange(int(n.sum())) - starts[owner] + 0.5) / n[owner]
+        s = seg[owner]
+        xy = np.column_stack([a[s, 0] + t * dx[s], a[s, 1] + t * dy[s]])
+        c = grid.cost_at(xy, np.where(t < 0.5, ma[s], mb[s]))
+        if seg.size:
+            mean = np.add.reduceat(c, starts) / n            # NaN (unknown, outside) -> NaN
+            total[seg] += model.cost_weight * d[seg] * mean
+            total[seg[~np.isfinite(mean)]] = math.inf
+    return total
 
 
 def path_is_feasible(grid: PlanningGrid | Any, waypoints: ArrayLike, modes: Sequence[str] | ArrayLike) -> bool:

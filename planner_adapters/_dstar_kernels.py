@@ -1,0 +1,361 @@
+"""numba kernels of D* Lite on the SRE lattice (:mod:`planner_adapters.replan`).
+
+D* Lite (Koenig & Likhachev 2002, the optimised version of their Fig. 4) searches
+backwards from the goal states; ``g[u]`` and ``rhs[u]`` estimate the cost from state ``u``
+to the goal, ``rhs[u] = min over moves (w + g[v])`` (0 on a goal state), and the queue
+holds exactly the states with ``g != rhs``, keyed ``(min(g, rhs) + h(u), min(g, rhs))``.
+The lattice moves are :func:`planner_adapters._lattice_kernels.moves` (a symmetric graph:
+the moves into a state are the reverse of the moves out of it, at the same cost).
+
+Node ``N = M*K*R*C`` is a virtual start joined at cost 0 to the start state of every
+allowed start mode, so a start with several modes is one vertex. ``h(u) = hxy[i, j] +
+turn_cost * bins_apart(k, start_k)`` (the relaxed cost from the start cell, as in
+:func:`planner_adapters.astar.heuristic` but from the start), 0 on the virtual start. The
+start moves between searches, so instead of D* Lite's ``k_m`` the caller recomputes ``h``
+and every queued key (:func:`rekey`) before each search; ``g`` and ``rhs`` do not depend
+on ``h``, so the invariants hold and the search resumes where the last one stopped.
+
+The queue is an indexed binary heap: ``hk1``, ``hk2`` (keys), ``hv`` (nodes), ``pos[u]``
+(index of ``u`` in the heap or -1), ``hn[0]`` (its size). Kernels that may add entries
+return the heap arrays (grown when full).
+
+Search constants travel as ``wts = (length_weight, cost_weight, resolution, turn_cost,
+switch_cost)`` and ``at = (start_k, start_i, start_j, goal_k, goal_i, goal_j)``, with the
+masks ``start_modes`` and ``goal_modes`` (M,) bool.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ._lattice_kernels import MAX_MOVES_FIXED, _less, bins_apart, grow, moves
+
+_RTOL = 1e-12     # path extraction: a move is on a shortest path when within this of the best
+
+
+# --------------------------------------------------------------------------- the indexed heap
+
+@numba.njit(cache=True, nogil=True)
+def _up(hk1, hk2, hv, pos, p):
+    k1, k2, v = hk1[p], hk2[p], hv[p]
+    while p > 0:
+        q = (p - 1) >> 1
+        if _less(k1, k2, hk1[q], hk2[q]):
+            hk1[p] = hk1[q]
+            hk2[p] = hk2[q]
+            hv[p] = hv[q]
+            pos[hv[p]] = p
+            p = q
+        else:
+            break
+    hk1[p] = k1
+    hk2[p] = k2
+    hv[p] = v
+    pos[v] = p
+
+
+@numba.njit(cache=True, nogil=True)
+def _down(hk1, hk2, hv, pos, p, n):
+    k1, k2, v = hk1[p], hk2[p], hv[p]
+    while True:
+        c = 2 * p + 1
+        if c >= n:
+            break
+        if c + 1 < n and _less(hk1[c + 1], hk2[c + 1], hk1[c], hk2[c]):
+            c += 1
+        if _less(hk1[c], hk2[c], k1, k2):
+            hk1[p] = hk1[c]
+            hk2[p] = hk2[c]
+            hv[p] = hv[c]
+            pos[hv[p]] = p
+            p = c
+        else:
+            break
+    hk1[p] = k1
+    hk2[p] = k2
+    hv[p] = v
+    pos[v] = p
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_set(hk1, hk2, hv, pos, hn, u, k1, k2):
+    """Insert `u` with key (k1, k2), or move it to that key (capacity must allow)."""
+    p = pos[u]
+    if p < 0:
+        p = hn[0]
+        hn[0] = p + 1
+        hk1[p] = k1
+        hk2[p] = k2
+        hv[p] = u
+        _up(hk1, hk2, hv, pos, p)
+        return
+    lower = _less(k1, k2, hk1[p], hk2[p])
+    hk1[p] = k1
+    hk2[p] = k2
+    if lower:
+        _up(hk1, hk2, hv, pos, p)
+    else:
+        _down(hk1, hk2, hv, pos, p, hn[0])
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_remove(hk1, hk2, hv, pos, hn, u):
+    p = pos[u]
+    pos[u] = -1
+    n = hn[0] - 1
+    hn[0] = n
+    if p == n:
+        return
+    hk1[p] = hk1[n]
+    hk2[p] = hk2[n]
+    hv[p] = hv[n]
+    pos[hv[p]] = p
+    if p > 0 and _less(hk1[p], hk2[p], hk1[(p - 1) >> 1], hk2[(p - 1) >> 1]):
+        _up(hk1, hk2, hv, pos, p)
+    else:
+        _down(hk1, hk2, hv, pos, p, n)
+
+
+# --------------------------------------------------------------------------- D* Lite's pieces
+
+@numba.njit(cache=True, nogil=True)
+def _is_at(u, k0, i0, j0, modes, K, R, C):
+    """Whether node `u` is state (m, k0, i0, j0) with ``modes[m]``."""
+    return (u % C == j0 and (u // C) % R == i0 and (u // (R * C)) % K == k0
+            and modes[u // (K * R * C)])
+
+
+@numba.njit(cache=True, nogil=True)
+def _rhs(u, F, cost, wts, at, start_modes, goal_modes, g, nb, w):
+    """``rhs[u]`` from its definition (0 on a goal state; the best start state on the virtual start)."""
+    M, K, R, C = F.shape
+    N = M * K * R * C
+    best = np.inf
+    if u == N:
+        for m in range(M):
+            if start_modes[m]:
+                s = ((m * K + at[0]) * R + at[1]) * C + at[2]
+                if g[s] < best:
+                    best = g[s]
+        return best
+    if _is_at(u, at[3], at[4], at[5], goal_modes, K, R, C):
+        return 0.0
+    cnt = moves(u, F, cost, wts[0], wts[1], wts[2], wts[3], wts[4], nb, w)
+    for e in range(cnt):
+        c = w[e] + g[nb[e]]
+        if c < best:
+            best = c
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _key(u, hxy, wts, at, g, rhs, K, R, C, N):
+    mn = min(g[u], rhs[u])
+    if u == N:
+        return mn, mn
+    h = hxy[(u // C) % R, u % C] + wts[3] * bins_apart((u // (R * C)) % K, at[0], K)
+    return mn + h, mn
+
+
+@numba.njit(cache=True, nogil=True)
+def _update_vertex(u, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N):
+    if g[u] != rhs[u]:
+        k1, k2 = _key(u, hxy, wts, at, g, rhs, K, R, C, N)
+        _heap_set(hk1, hk2, hv, pos, hn, u, k1, k2)
+    elif pos[u] >= 0:
+        _heap_remove(hk1, hk2, hv, pos, hn, u)
+
+
+# --------------------------------------------------------------------------- kernels
+
+@numba.njit(cache=True, nogil=True)
+def touch(nodes, F, cost, hxy, wts, at, start_modes, goal_modes, g, rhs, pos, hk1, hk2, hv, hn):
+    """Recompute ``rhs`` of `nodes` from the (new) lattice and requeue them (D* Lite's UpdateVertex)."""
+    M, K, R, C = F.shape
+    N = M * K * R * C
+    need = hn[0] + nodes.shape[0] + 1
+    hk1 = grow(hk1, need)
+    hk2 = grow(hk2, need)
+    hv = grow(hv, need)
+    nb = np.empty(MAX_MOVES_FIXED + M, np.int64)
+    w = np.empty(MAX_MOVES_FIXED + M)
+    for u in nodes:
+        rhs[u] = _rhs(u, F, cost, wts, at, start_modes, goal_modes, g, nb, w)
+        _update_vertex(u, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N)
+    return hk1, hk2, hv
+
+
+@numba.njit(cache=True, nogil=True)
+def rekey(F, hxy, wts, at, g, rhs, pos, hk1, hk2, hv, hn):
+    """Recompute every queued key with the current heuristic and restore the heap order."""
+    M, K, R, C = F.shape
+    N = M * K * R * C
+    n = hn[0]
+    for p in range(n):
+        k1, k2 = _key(hv[p], hxy, wts, at, g, rhs, K, R, C, N)
+        hk1[p] = k1
+        hk2[p] = k2
+    for p in range(n // 2 - 1, -1, -1):
+        _down(hk1, hk2, hv, pos, p, n)
+
+
+@numba.njit(cache=True, nogil=True)
+def compute(F, cost, hxy, wts, at, start_modes, goal_modes, g, rhs, pos, hk1, hk2, hv, hn):
+    """D* Lite's ComputeShortestPath towards the virtual start; returns the heap arrays and the pops."""
+    M, K, R, C = F.shape
+    N = M * K * R * C
+    V = N
+    nb = np.empty(MAX_MOVES_FIXED + M, np.int64)
+    w = np.empty(MAX_MOVES_FIXED + M)
+    nb2 = np.empty(MAX_MOVES_FIXED + M, np.int64)
+    w2 = np.empty(MAX_MOVES_FIXED + M)
+    pops = 0
+    while hn[0] > 0:
+        kv = min(g[V], rhs[V])
+        t1, t2 = hk1[0], hk2[0]
+        if not (_less(t1, t2, kv, kv) or rhs[V] != g[V]):
+            break
+        need = hn[0] + MAX_MOVES_FIXED + M + 2
+        if need > hk1.shape[0]:
+            hk1 = grow(hk1, need)
+            hk2 = grow(hk2, need)
+            hv = grow(hv, need)
+        u = hv[0]
+        pops += 1
+        n1, n2 = _key(u, hxy, wts, at, g, rhs, K, R, C, N)
+        if _less(t1, t2, n1, n2):
+            _heap_set(hk1, hk2, hv, pos, hn, u, n1, n2)
+            continue
+        if g[u] > rhs[u]:                                   # overconsistent: settle
+            g[u] = rhs[u]
+            _heap_remove(hk1, hk2, hv, pos, hn, u)
+            if u == V:
+                continue
+            gu = g[u]
+            cnt = moves(u, F, cost, wts[0], wts[1], wts[2], wts[3], wts[4], nb, w)
+            for e in range(cnt):
+                s = nb[e]
+                c = w[e] + gu
+                if c < rhs[s] and not _is_at(s, at[3], at[4], at[5], goal_modes, K, R, C):
+                    rhs[s] = c
+                    _update_vertex(s, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N)
+            if gu < rhs[V] and _is_at(u, at[0], at[1], at[2], start_modes, K, R, C):
+                rhs[V] = gu
+                _update_vertex(V, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N)
+        else:                                               # underconsistent: raise, requeue dependants
+            g_old = g[u]
+            g[u] = np.inf
+            if u == V:
+                rhs[V] = _rhs(V, F, cost, wts, at, start_modes, goal_modes, g, nb2, w2)
+                _update_vertex(V, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N)
+                continue
+            _update_vertex(u, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N)
+            cnt = moves(u, F, cost, wts[0], wts[1], wts[2], wts[3], wts[4], nb, w)
+            for e in range(cnt):
+                s = nb[e]
+                if rhs[s] >= w[e] + g_old and not _is_at(s, at[3], at[4], at[5], goal_modes, K, R, C):
+                    rhs[s] = _rhs(s, F, cost, wts, at, start_modes, goal_modes, g, nb2, w2)
+                    _update_vertex(s, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N)
+            if rhs[V] >= g_old and _is_at(u, at[0], at[1], at[2], start_modes, K, R, C):
+                rhs[V] = _rhs(V, F, cost, wts, at, start_modes, goal_modes, g, nb2, w2)
+                _update_vertex(V, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N)
+    return hk1, hk2, hv, pops
+
+
+@numba.njit(cache=True, nogil=True)
+def extract_path(F, cost, wts, at, start_modes, goal_modes, g):
+    """The path from the best start state to a goal state, down the ``g`` values.
+
+    From each state the next is a move ``u -> v`` with ``w + g[v]`` smallest; zero-cost
+    moves (turns or switches in place when they cost 0) are followed breadth-first among
+    the states of the cell, so plateaus of equal ``g`` cannot loop.
+
+    Returns
+    -------
+    path : (L,) int64
+        Nodes, start state first; empty when the start has no finite ``g``.
+    cost : float
+        Sum of the move costs along it (inf if the walk failed, which would be a bug).
+    """
+    M, K, R, C = F.shape
+    N = M * K * R * C
+    plane = R * C
+    nb = np.empty(MAX_MOVES_FIXED + M, np.int64)
+    w = np.empty(MAX_MOVES_FIXED + M)
+    u = -1
+    best = np.inf
+    for m in range(M):
+        if start_modes[m]:
+            s = ((m * K + at[0]) * R + at[1]) * C + at[2]
+            if g[s] < best:
+                best = g[s]
+                u = s
+    if u < 0:
+        return np.empty(0, np.int64), np.inf
+    path = np.empty(256, np.int64)
+    path[0] = u
+    L = 1
+    total = 0.0
+    queue = np.empty(M * K, np.int64)
+    parent = np.empty(M * K, np.int64)
+    seen = np.zeros(M * K, np.bool_)
+    chain = np.empty(M * K, np.int64)
+    while L <= N:
+        if _is_at(u, at[3], at[4], at[5], goal_modes, K, R, C):
+            return path[:L], total
+        cnt = moves(u, F, cost, wts[0], wts[1], wts[2], wts[3], wts[4], nb, w)
+        value = np.inf
+        for e in range(cnt):
+            value = min(value, w[e] + g[nb[e]])
+        if value == np.inf:
+            break
+        tol = _RTOL * (1.0 + value)
+        cell = u % plane
+        # breadth-first over zero-cost moves at this cell, to a goal or a state with a tight paid move
+        seen[:] = False
+        head, tail = 0, 1
+        queue[0] = u
+        parent[0] = -1
+        seen[u // plane] = True
+        found, nxt, paid = -1, -1, 0.0
+        while head < tail and found < 0:
+            s = queue[head]
+            if _is_at(s, at[3], at[4], at[5], goal_modes, K, R, C):
+                found = head
+                break
+            cnt = moves(s, F, cost, wts[0], wts[1], wts[2], wts[3], wts[4], nb, w)
+            for e in range(cnt):
+                if w[e] > 0.0 and w[e] + g[nb[e]] <= value + tol:
+                    found, nxt, paid = head, nb[e], w[e]
+                    break
+            if found >= 0:
+                break
+            for e in range(cnt):
+                v = nb[e]
+                if w[e] == 0.0 and v % plane == cell and not seen[v // plane] and g[v] <= value + tol:
+                    seen[v // plane] = True
+                    queue[tail] = v
+                    parent[tail] = head
+                    tail += 1
+            head += 1
+        if found < 0:
+            break
+        depth = 0
+        q = found
+        while q > 0:
+            chain[depth] = queue[q]
+            depth += 1
+            q = parent[q]
+        if L + depth + 1 > path.shape[0]:
+            path = grow(path, L + depth + 1)
+        for q in range(depth - 1, -1, -1):
+            path[L] = chain[q]
+            L += 1
+        if nxt < 0:                    # reached a goal state in place
+            return path[:L], total
+        path[L] = nxt
+        L += 1
+        total += paid
+        u = nxt
+    return path[:L], np.inf

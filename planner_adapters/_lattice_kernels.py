@@ -1,0 +1,345 @@
+"""numba kernels of the lattice search (:mod:`planner_adapters.astar`): the moves, a heap, A*.
+
+The lattice is the one of :mod:`planner_adapters.astar`, generated on the fly instead of
+stored: state ``(m, k, i, j)`` is node ``((m*K + k)*R + i)*C + j`` of ``F`` (M, K, R, C)
+bool (feasible), ``cost`` (M, R, C) float64 (``cost/<m>``, read only where ``F`` is true).
+:func:`moves` lists the moves out of one state; it is the single definition of the lattice
+for A* (:func:`astar`) and for the incremental search (:mod:`planner_adapters._dstar_kernels`).
+Every kernel is compiled on first use and cached on disk (numba ``cache=True``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numba
+import numpy as np
+
+_DI = (0, 1, 0, -1, 1, 1, -1, -1)
+_DJ = (1, 0, -1, 0, 1, -1, 1, -1)
+_SQRT2 = math.sqrt(2.0)
+_CLOCK_EVERY = 0x3FFF           # A* reads the clock every 16384 expansions (and before the first)
+MAX_MOVES_FIXED = 10            # 8 translations + 2 turns; add M - 1 switches
+SOLVED, NO_PATH, TIMEOUT = 0, 1, 2
+
+
+@numba.njit(cache=True, nogil=True)
+def moves(u, F, cost, lw, cw, r, turn_cost, switch_cost, nb, w):
+    """Write the moves out of node `u` into ``nb`` (targets) and ``w`` (costs); return their number.
+
+    Translations to the 8 neighbours in the same mode and bin (a diagonal needs both cells
+    it passes between), turns to the next and previous bin, switches to every other mode
+    (none when ``switch_cost`` is inf). No move leaves an infeasible state. The graph is
+    symmetric: the moves into `u` are the reverse of these, at the same cost (bit for bit).
+    """
+    M, K, R, C = F.shape
+    j = u % C
+    t = u // C
+    i = t % R
+    t = t // R
+    k = t % K
+    m = t // K
+    if not F[m, k, i, j]:
+        return 0
+    n = 0
+    cu = cost[m, i, j]
+    for q in range(8):
+        di = _DI[q]
+        dj = _DJ[q]
+        a = i + di
+        b = j + dj
+        if a < 0 or a >= R or b < 0 or b >= C or not F[m, k, a, b]:
+            continue
+        if di != 0 and dj != 0:
+            if not (F[m, k, a, j] and F[m, k, i, b]):
+                continue
+            d = r * _SQRT2
+        else:
+            d = r
+        nb[n] = u + di * C + dj
+        w[n] = lw * d + (0.5 * cw * d) * (cu + cost[m, a, b])
+        n += 1
+    plane = R * C
+    if K > 1:
+        k2 = k + 1 if k + 1 < K else 0
+        if F[m, k2, i, j]:
+            nb[n] = u + (k2 - k) * plane
+            w[n] = turn_cost
+            n += 1
+        if K > 2:
+            k2 = k - 1 if k > 0 else K - 1
+            if F[m, k2, i, j]:
+                nb[n] = u + (k2 - k) * plane
+                w[n] = turn_cost
+                n += 1
+    if switch_cost < math.inf:
+        for q in range(M):
+            if q != m and F[q, k, i, j]:
+                nb[n] = u + (q - m) * K * plane
+                w[n] = switch_cost
+                n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def bins_apart(k, k0, K):
+    """Yaw bins between bins `k` and `k0` of `K` (0..K//2)."""
+    d = abs(k - k0)
+    return min(d, K - d)
+
+
+# --------------------------------------------------------------------------- a binary min-heap
+
+@numba.njit(cache=True, nogil=True)
+def _less(k1, t1, k2, t2):
+    return k1 < k2 or (k1 == k2 and t1 < t2)
+
+
+@numba.njit(cache=True, nogil=True)
+def heap_push(hk, ht, hv, n, key, tie, val):
+    """Push (key, tie, val) on the heap of the first `n` entries (capacity must allow); return n + 1."""
+    p = n
+    while p > 0:
+        up = (p - 1) >> 1
+        if _less(key, tie, hk[up], ht[up]):
+            hk[p] = hk[up]
+            ht[p] = ht[up]
+            hv[p] = hv[up]
+            p = up
+        else:
+            break
+    hk[p] = key
+    ht[p] = tie
+    hv[p] = val
+    return n + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def heap_pop(hk, ht, hv, n):
+    """Drop the top of the heap of the first `n` entries (read it first); return n - 1."""
+    n -= 1
+    if n == 0:
+        return 0
+    key, tie, val = hk[n], ht[n], hv[n]
+    p = 0
+    while True:
+        c = 2 * p + 1
+        if c >= n:
+            break
+        if c + 1 < n and _less(hk[c + 1], ht[c + 1], hk[c], ht[c]):
+            c += 1
+        if _less(hk[c], ht[c], key, tie):
+            hk[p] = hk[c]
+            ht[p] = ht[c]
+            hv[p] = hv[c]
+            p = c
+        else:
+            break
+    hk[p] = key
+    ht[p] = tie
+    hv[p] = val
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def grow(a, need):
+    """`a`, or a copy at least twice as long when it is shorter than `need`."""
+    if a.shape[0] >= need:
+        return a
+    b = np.empty(max(need, 2 * a.shape[0]), a.dtype)
+    b[:a.shape[0]] = a
+    return b
+
+
+# --------------------------------------------------------------------------- the relaxed grid
+
+@numba.njit(cache=True, nogil=True)
+def relaxed_costs(open_xy, cheapest, lw, cw, r, si, sj):
+    """Exact cost from cell (si, sj) to every cell of the relaxed x-y grid; inf = unreachable.
+
+    ``open_xy`` (R, C) bool, ``cheapest`` (R, C) float64 in [0, 1) (read where open):
+    8-connected, no corner cutting, moves costing ``lw*d + cw*d*(c_a + c_b)/2``. The grid
+    is symmetric, so this is also the cost from every cell to (si, sj).
+
+    Dijkstra with a bucket queue (Dial's): every move costs at least ``delta = lw*r``, so
+    the cells of bucket ``floor(d / delta)`` cannot improve one another and are settled in
+    any order; a move lands at most ``w_max / delta`` buckets ahead (a ring of buckets).
+    """
+    R, C = open_xy.shape
+    N = R * C
+    dist = np.full(N, np.inf)
+    op = open_xy.ravel()
+    if not op[si * C + sj]:
+        return dist.reshape(R, C)
+    ch = cheapest.ravel()
+    done = np.zeros(N, np.bool_)
+    cmax = 0.0
+    for q in range(N):
+        if op[q] and ch[q] > cmax:
+            cmax = ch[q]
+    delta = lw * r * (1.0 - 1e-9)
+    nbuckets = int((lw + cw * cmax) * r * _SQRT2 / delta) + 2
+    head = np.full(nbuckets, -1, np.int64)
+    cap = 8 * N + 1                                  # each cell is pushed at most 8 times
+    link = np.empty(cap, np.int32)
+    cell = np.empty(cap, np.int32)
+    u0 = si * C + sj
+    dist[u0] = 0.0
+    cell[0] = u0
+    link[0] = -1
+    head[0] = 0
+    used, pending, b = 1, 1, 0
+    while pending > 0:
+        slot = b % nbuckets
+        e = head[slot]
+        head[slot] = -1
+        while e >= 0:
+            u = cell[e]
+            e = link[e]
+            pending -= 1
+            if done[u]:
+                continue
+            done[u] = True
+            d0 = dist[u]
+            i = u // C
+            j = u - i * C
+            cu = ch[u]
+            for q in range(8):
+                di = _DI[q]
+                dj = _DJ[q]
+                a = i + di
+                c = j + dj
+                if a < 0 or a >= R or c < 0 or c >= C:
+                    continue
+                v = a * C + c
+                if not op[v] or done[v]:
+                    continue
+                if di != 0 and dj != 0:
+                    if not (op[a * C + j] and op[i * C + c]):
+                        continue
+                    d = r * _SQRT2
+                else:
+                    d = r
+                nd = d0 + (lw * d + (0.5 * cw * d) * (cu + ch[v]))
+                if nd < dist[v]:
+                    dist[v] = nd
+                    bk = max(int(nd / delta), b + 1) % nbuckets
+                    cell[used] = v
+                    link[used] = head[bk]
+                    head[bk] = used
+                    used += 1
+                    pending += 1
+        b += 1
+    return dist.reshape(R, C)
+
+
+# --------------------------------------------------------------------------- A*
+
+@numba.njit(cache=True)   # no nogil: the clock is read in object mode
+def astar(F, cost, hxy, goal_k, goal_i, goal_j, goal_modes, sources, lw, cw, r, turn_cost, switch_cost,
+          deadline):
+    """A* from the `sources` nodes to any state (m, goal_k, goal_i, goal_j) with ``goal_modes[m]``.
+
+    ``h(m, k, i, j) = hxy[i, j] + turn_cost * bins_apart(k, goal_k)`` must be consistent
+    (``astar.heuristic``); states with ``h = inf`` are not pushed. Ties on ``g + h`` go to
+    the larger ``g``. ``deadline``: ``time.perf_counter()`` value past which the search
+    stops (checked every 16384 expansions and before the first).
+
+    Returns
+    -------
+    status : int
+        SOLVED, NO_PATH or TIMEOUT.
+    path : (L,) int64
+        Nodes from a source to a goal state (empty unless solved).
+    settled : int
+        States expanded.
+    """
+    M, K, R, C = F.shape
+    N = M * K * R * C
+    state = np.zeros(N, np.uint8)       # 0 unseen, 1 open, 2 closed: g and pred are read only where seen
+    g = np.empty(N)
+    pred = np.empty(N, np.int64)
+    cap = 4096
+    hk = np.empty(cap)
+    ht = np.empty(cap)
+    hv = np.empty(cap, np.int64)
+    nb = np.empty(MAX_MOVES_FIXED + M, np.int64)
+    w = np.empty(MAX_MOVES_FIXED + M)
+    n = 0
+    for s in sources:
+        i = (s // C) % R
+        j = s % C
+        k = (s // (R * C)) % K
+        h = hxy[i, j] + turn_cost * bins_apart(k, goal_k, K)
+        if state[s] == 0 and h < np.inf:
+            state[s] = 1
+            g[s] = 0.0
+            pred[s] = -1
+            n = heap_push(hk, ht, hv, n, h, -0.0, s)
+    settled = 0
+    while n > 0:
+        u = hv[0]
+        n = heap_pop(hk, ht, hv, n)
+        if state[u] == 2:
+            continue
+        if (settled & _CLOCK_EVERY) == 0:
+            with numba.objmode(now="float64"):
+                now = time.perf_counter()
+            if now > deadline:
+                return TIMEOUT, np.empty(0, np.int64), settled
+        state[u] = 2
+        settled += 1
+        j = u % C
+        i = (u // C) % R
+        k = (u // (R * C)) % K
+        if k == goal_k and i == goal_i and j == goal_j and goal_modes[u // (K * R * C)]:
+            length = 1
+            v = u
+            while pred[v] >= 0:
+                v = pred[v]
+                length += 1
+            path = np.empty(length, np.int64)
+            v = u
+            for q in range(length - 1, -1, -1):
+                path[q] = v
+                v = pred[v]
+            return SOLVED, path, settled
+        cnt = moves(u, F, cost, lw, cw, r, turn_cost, switch_cost, nb, w)
+        if n + cnt > hk.shape[0]:
+            hk = grow(hk, n + cnt)
+            ht = grow(ht, n + cnt)
+            hv = grow(hv, n + cnt)
+        gu = g[u]
+        for e in range(cnt):
+            v = nb[e]
+            gv = gu + w[e]
+            sv = state[v]
+            if sv == 0 or (sv == 1 and gv < g[v]):
+                vj = v % C
+                vi = (v // C) % R
+                vk = (v // (R * C)) % K
+                h = hxy[vi, vj] + turn_cost * bins_apart(vk, goal_k, K)
+                if h < np.inf:
+                    state[v] = 1
+                    g[v] = gv
+                    pred[v] = u
+                    n = heap_push(hk, ht, hv, n, gv + h, -gv, v)
+    return NO_PATH, np.empty(0, np.int64), settled
+
+
+@numba.njit(cache=True, nogil=True)
+def states_cost(path, F, cost, lw, cw, r, turn_cost, switch_cost):
+    """Sum of the move costs along `path` (consecutive nodes joined by moves); inf if one is not a move."""
+    M = F.shape[0]
+    nb = np.empty(MAX_MOVES_FIXED + M, np.int64)
+    w = np.empty(MAX_MOVES_FIXED + M)
+    total = 0.0
+    for q in range(path.shape[0] - 1):
+        cnt = moves(path[q], F, cost, lw, cw, r, turn_cost, switch_cost, nb, w)
+        best = np.inf
+        for e in range(cnt):
+            if nb[e] == path[q + 1] and w[e] < best:
+                best = w[e]
+        total += best
+    return total
