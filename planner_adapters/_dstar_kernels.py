@@ -31,7 +31,7 @@ import numpy as np
 
 from ._lattice_kernels import MAX_MOVES_FIXED, _less, bins_apart, grow, moves
 
-_RTOL = 1e-12     # path extraction: a move is on a shortest path when within this of the best
+_KEY_RTOL = 1e-10  # the search goes on while the top key is within this of the start's value
 
 
 # --------------------------------------------------------------------------- the indexed heap
@@ -202,7 +202,16 @@ def rekey(F, hxy, wts, at, g, rhs, pos, hk1, hk2, hv, hn):
 
 @numba.njit(cache=True, nogil=True)
 def compute(F, cost, hxy, wts, at, start_modes, goal_modes, g, rhs, pos, hk1, hk2, hv, hn):
-    """D* Lite's ComputeShortestPath towards the virtual start; returns the heap arrays and the pops."""
+    """D* Lite's ComputeShortestPath towards the virtual start; returns the heap arrays and the pops.
+
+    It runs until the top key's first component is *above* the virtual start's value by a
+    relative ``_KEY_RTOL`` (D* Lite stops at a top key equal to the start's): the heuristic
+    is exact along straight stretches, so a state on the best path can have ``g + h`` equal
+    to the start's value but for rounding while its own value is still stale, and the
+    virtual start's links cost 0, so such a state can tie with it on both key components.
+    D* Lite's second key component already expands the states whose ``g + h`` equals the
+    optimum, so this adds the few on the start cell.
+    """
     M, K, R, C = F.shape
     N = M * K * R * C
     V = N
@@ -214,7 +223,8 @@ def compute(F, cost, hxy, wts, at, start_modes, goal_modes, g, rhs, pos, hk1, hk
     while hn[0] > 0:
         kv = min(g[V], rhs[V])
         t1, t2 = hk1[0], hk2[0]
-        if not (_less(t1, t2, kv, kv) or rhs[V] != g[V]):
+        below = t1 <= kv + _KEY_RTOL * (1.0 + kv) if kv < np.inf else t1 < np.inf
+        if not (below or rhs[V] != g[V]):
             break
         need = hn[0] + MAX_MOVES_FIXED + M + 2
         if need > hk1.shape[0]:
@@ -267,20 +277,19 @@ def compute(F, cost, hxy, wts, at, start_modes, goal_modes, g, rhs, pos, hk1, hk
 def extract_path(F, cost, wts, at, start_modes, goal_modes, g):
     """The path from the best start state to a goal state, down the ``g`` values.
 
-    From each state the next is a move ``u -> v`` with ``w + g[v]`` smallest; zero-cost
-    moves (turns or switches in place when they cost 0) are followed breadth-first among
-    the states of the cell, so plateaus of equal ``g`` cannot loop.
+    From each state the next is a move ``u -> v`` with ``w + g[v]`` smallest (D* Lite's
+    rule). Every move costs > 0 (the caller makes zero costs tiny and positive), so ``g``
+    falls at every step and the walk cannot loop; it is cut after N steps all the same.
 
     Returns
     -------
     path : (L,) int64
-        Nodes, start state first; empty when the start has no finite ``g``.
+        Nodes, start state first; empty when no start state has a finite ``g``.
     cost : float
-        Sum of the move costs along it (inf if the walk failed, which would be a bug).
+        Sum of the move costs along it; inf if the walk broke off (which would be a bug).
     """
     M, K, R, C = F.shape
     N = M * K * R * C
-    plane = R * C
     nb = np.empty(MAX_MOVES_FIXED + M, np.int64)
     w = np.empty(MAX_MOVES_FIXED + M)
     u = -1
@@ -297,63 +306,19 @@ def extract_path(F, cost, wts, at, start_modes, goal_modes, g):
     path[0] = u
     L = 1
     total = 0.0
-    queue = np.empty(M * K, np.int64)
-    parent = np.empty(M * K, np.int64)
-    seen = np.zeros(M * K, np.bool_)
-    chain = np.empty(M * K, np.int64)
     while L <= N:
         if _is_at(u, at[3], at[4], at[5], goal_modes, K, R, C):
             return path[:L], total
         cnt = moves(u, F, cost, wts[0], wts[1], wts[2], wts[3], wts[4], nb, w)
-        value = np.inf
+        value, nxt, paid = np.inf, -1, 0.0
         for e in range(cnt):
-            value = min(value, w[e] + g[nb[e]])
-        if value == np.inf:
+            c = w[e] + g[nb[e]]
+            if c < value:
+                value, nxt, paid = c, nb[e], w[e]
+        if nxt < 0:
             break
-        tol = _RTOL * (1.0 + value)
-        cell = u % plane
-        # breadth-first over zero-cost moves at this cell, to a goal or a state with a tight paid move
-        seen[:] = False
-        head, tail = 0, 1
-        queue[0] = u
-        parent[0] = -1
-        seen[u // plane] = True
-        found, nxt, paid = -1, -1, 0.0
-        while head < tail and found < 0:
-            s = queue[head]
-            if _is_at(s, at[3], at[4], at[5], goal_modes, K, R, C):
-                found = head
-                break
-            cnt = moves(s, F, cost, wts[0], wts[1], wts[2], wts[3], wts[4], nb, w)
-            for e in range(cnt):
-                if w[e] > 0.0 and w[e] + g[nb[e]] <= value + tol:
-                    found, nxt, paid = head, nb[e], w[e]
-                    break
-            if found >= 0:
-                break
-            for e in range(cnt):
-                v = nb[e]
-                if w[e] == 0.0 and v % plane == cell and not seen[v // plane] and g[v] <= value + tol:
-                    seen[v // plane] = True
-                    queue[tail] = v
-                    parent[tail] = head
-                    tail += 1
-            head += 1
-        if found < 0:
-            break
-        depth = 0
-        q = found
-        while q > 0:
-            chain[depth] = queue[q]
-            depth += 1
-            q = parent[q]
-        if L + depth + 1 > path.shape[0]:
-            path = grow(path, L + depth + 1)
-        for q in range(depth - 1, -1, -1):
-            path[L] = chain[q]
-            L += 1
-        if nxt < 0:                    # reached a goal state in place
-            return path[:L], total
+        if L == path.shape[0]:
+            path = grow(path, L + 1)
         path[L] = nxt
         L += 1
         total += paid
