@@ -8,9 +8,9 @@ The lattice moves are :func:`planner_adapters._lattice_kernels.moves` (a symmetr
 the moves into a state are the reverse of the moves out of it, at the same cost).
 
 Node ``N = M*K*R*C`` is a virtual start joined at cost 0 to the start state of every
-allowed start mode, so a start with several modes is one vertex. ``h(u) = hxy[i, j] +
-turn_cost * bins_apart(k, start_k)`` (the relaxed cost from the start cell, as in
-:func:`planner_adapters.astar.heuristic` but from the start), 0 on the virtual start. The
+allowed start mode, so a start with several modes is one vertex. ``h(u) = hxy[m, i, j] +
+turn_cost * bins_apart(k, start_k)`` (the relaxed cost from the start states, as in
+:func:`planner_adapters.astar.relaxed_heuristic` but from the start), 0 on the virtual start. The
 start moves between searches, so instead of D* Lite's ``k_m`` the caller recomputes ``h``
 and every queued key (:func:`rekey`) before each search; ``g`` and ``rhs`` do not depend
 on ``h``, so the invariants hold and the search resumes where the last one stopped.
@@ -154,7 +154,7 @@ def _key(u, hxy, wts, at, g, rhs, K, R, C, N):
     mn = min(g[u], rhs[u])
     if u == N:
         return mn, mn
-    h = hxy[(u // C) % R, u % C] + wts[3] * bins_apart((u // (R * C)) % K, at[0], K)
+    h = hxy[u // (K * R * C), (u // C) % R, u % C] + wts[3] * bins_apart((u // (R * C)) % K, at[0], K)
     return mn + h, mn
 
 
@@ -170,10 +170,13 @@ def _update_vertex(u, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N):
 # --------------------------------------------------------------------------- kernels
 
 @numba.njit(cache=True, nogil=True)
-def touch(nodes, F, cost, hxy, wts, at, start_modes, goal_modes, g, rhs, pos, hk1, hk2, hv, hn):
-    """Recompute ``rhs`` of `nodes` from the (new) lattice and requeue them (D* Lite's UpdateVertex)."""
-    M, K, R, C = F.shape
-    N = M * K * R * C
+def touch(nodes, F, cost, g, rhs, pos, hk1, hk2, hv, hn, wts, at, start_modes, goal_modes):
+    """Recompute ``rhs`` of `nodes` from the (new) lattice and queue the inconsistent ones.
+
+    D* Lite's UpdateVertex, except that the queue is left *unordered* (entries appended or
+    dropped in O(1), keys not set): :func:`rekey` must run before :func:`compute`.
+    """
+    M = F.shape[0]
     need = hn[0] + nodes.shape[0] + 1
     hk1 = grow(hk1, need)
     hk2 = grow(hk2, need)
@@ -182,8 +185,62 @@ def touch(nodes, F, cost, hxy, wts, at, start_modes, goal_modes, g, rhs, pos, hk
     w = np.empty(MAX_MOVES_FIXED + M)
     for u in nodes:
         rhs[u] = _rhs(u, F, cost, wts, at, start_modes, goal_modes, g, nb, w)
-        _update_vertex(u, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N)
+        p = pos[u]
+        if g[u] != rhs[u]:
+            if p < 0:
+                p = hn[0]
+                hn[0] = p + 1
+                hv[p] = u
+                pos[u] = p
+        elif p >= 0:
+            n = hn[0] - 1
+            hn[0] = n
+            pos[u] = -1
+            if p != n:
+                hv[p] = hv[n]
+                pos[hv[p]] = p
     return hk1, hk2, hv
+
+
+@numba.njit(cache=True, nogil=True)
+def changed_cells(F_old, c_old, F_new, c_new, di, dj):
+    """(R, C) bool: the cells whose lattice differs between two maps (new (i, j) = old (i + di, j + dj)).
+
+    A cell changed when ``feasible`` differs in some mode and bin, or ``cost`` differs in a
+    mode that stands on it (in some bin) in either map; a cell that entered the window
+    changed when some mode stands on it.
+    """
+    M, K, R, C = F_new.shape
+    out = np.zeros((R, C), np.bool_)
+    stand_old = np.zeros((R, C), np.bool_)
+    stand_new = np.zeros((R, C), np.bool_)
+    for m in range(M):
+        stand_old[:] = False
+        stand_new[:] = False
+        for k in range(K):
+            for i in range(R):
+                io = i + di
+                for j in range(C):
+                    jo = j + dj
+                    f = F_new[m, k, i, j]
+                    if f:
+                        stand_new[i, j] = True
+                    if 0 <= io < R and 0 <= jo < C:
+                        fo = F_old[m, k, io, jo]
+                        if fo:
+                            stand_old[i, j] = True
+                        if f != fo:
+                            out[i, j] = True
+                    elif f:
+                        out[i, j] = True
+        for i in range(R):
+            io = i + di
+            for j in range(C):
+                jo = j + dj
+                if (stand_old[i, j] or stand_new[i, j]) and 0 <= io < R and 0 <= jo < C \
+                        and c_old[m, io, jo] != c_new[m, i, j]:
+                    out[i, j] = True
+    return out
 
 
 @numba.njit(cache=True, nogil=True)

@@ -155,94 +155,115 @@ def grow(a, need):
 # --------------------------------------------------------------------------- the relaxed grid
 
 @numba.njit(cache=True, nogil=True)
-def relaxed_costs(open_xy, cheapest, lw, cw, r, si, sj):
-    """Exact cost from cell (si, sj) to every cell of the relaxed x-y grid; inf = unreachable.
+def relaxed_costs(open_m, cheapest, lw, cw, r, switch_cost, sources):
+    """Exact cost from the `sources` to every (mode, cell) of the relaxed grid; inf = unreachable.
 
-    ``open_xy`` (R, C) bool, ``cheapest`` (R, C) float64 in [0, 1) (read where open):
-    8-connected, no corner cutting, moves costing ``lw*d + cw*d*(c_a + c_b)/2``. The grid
-    is symmetric, so this is also the cost from every cell to (si, sj).
+    ``open_m`` (M, R, C) bool: mode m stands on the cell in some bin; ``cheapest`` (M, R, C)
+    float64 in [0, 1) (read where open). Moves: 8-connected in one mode, no corner
+    cutting, ``lw*d + cw*d*(c_a + c_b)/2``; switches to every other mode open on the cell,
+    ``switch_cost`` (> 0; inf: none). ``sources``: flat (m, i, j) nodes at cost 0. The
+    graph is symmetric, so this is also the cost from every node to the sources.
 
-    Dijkstra with a bucket queue (Dial's): every move costs at least ``delta = lw*r``, so
-    the cells of bucket ``floor(d / delta)`` cannot improve one another and are settled in
-    any order; a move lands at most ``w_max / delta`` buckets ahead (a ring of buckets).
+    Dijkstra with a bucket queue (Dial's): every move costs at least ``delta`` (the
+    cheaper of ``lw*r`` and ``switch_cost``), so the nodes of bucket ``floor(d / delta)``
+    cannot improve one another and are settled in any order; a move lands at most
+    ``w_max / delta`` buckets ahead (a ring of buckets).
     """
-    R, C = open_xy.shape
-    N = R * C
+    M, R, C = open_m.shape
+    plane = R * C
+    N = M * plane
     dist = np.full(N, np.inf)
-    op = open_xy.ravel()
-    if not op[si * C + sj]:
-        return dist.reshape(R, C)
+    op = open_m.ravel()
     ch = cheapest.ravel()
     done = np.zeros(N, np.bool_)
     cmax = 0.0
     for q in range(N):
         if op[q] and ch[q] > cmax:
             cmax = ch[q]
-    delta = lw * r * (1.0 - 1e-9)
-    nbuckets = int((lw + cw * cmax) * r * _SQRT2 / delta) + 2
+    w_max = (lw + cw * cmax) * r * _SQRT2
+    delta = lw * r
+    if M > 1 and switch_cost < np.inf:
+        delta = min(delta, switch_cost)
+        w_max = max(w_max, switch_cost)
+    delta *= 1.0 - 1e-9
+    nbuckets = int(w_max / delta) + 2
     head = np.full(nbuckets, -1, np.int64)
-    cap = 8 * N + 1                                  # each cell is pushed at most 8 times
+    cap = (8 + M) * N + sources.shape[0] + 1         # each node is pushed at most once per neighbour
     link = np.empty(cap, np.int32)
-    cell = np.empty(cap, np.int32)
-    u0 = si * C + sj
-    dist[u0] = 0.0
-    cell[0] = u0
-    link[0] = -1
-    head[0] = 0
-    used, pending, b = 1, 1, 0
+    node = np.empty(cap, np.int32)
+    used = 0
+    for s in sources:
+        if op[s] and dist[s] > 0.0:
+            dist[s] = 0.0
+            node[used] = s
+            link[used] = head[0]
+            head[0] = used
+            used += 1
+    pending, b = used, 0
     while pending > 0:
         slot = b % nbuckets
         e = head[slot]
         head[slot] = -1
         while e >= 0:
-            u = cell[e]
+            u = node[e]
             e = link[e]
             pending -= 1
             if done[u]:
                 continue
             done[u] = True
             d0 = dist[u]
-            i = u // C
-            j = u - i * C
+            m = u // plane
+            i = (u - m * plane) // C
+            j = u % C
             cu = ch[u]
-            for q in range(8):
-                di = _DI[q]
-                dj = _DJ[q]
-                a = i + di
-                c = j + dj
-                if a < 0 or a >= R or c < 0 or c >= C:
-                    continue
-                v = a * C + c
-                if not op[v] or done[v]:
-                    continue
-                if di != 0 and dj != 0:
-                    if not (op[a * C + j] and op[i * C + c]):
+            base = m * plane
+            for q in range(8 + M):
+                if q < 8:
+                    di = _DI[q]
+                    dj = _DJ[q]
+                    a = i + di
+                    c = j + dj
+                    if a < 0 or a >= R or c < 0 or c >= C:
                         continue
-                    d = r * _SQRT2
+                    v = base + a * C + c
+                    if not op[v] or done[v]:
+                        continue
+                    if di != 0 and dj != 0:
+                        if not (op[base + a * C + j] and op[base + i * C + c]):
+                            continue
+                        d = r * _SQRT2
+                    else:
+                        d = r
+                    nd = d0 + (lw * d + (0.5 * cw * d) * (cu + ch[v]))
                 else:
-                    d = r
-                nd = d0 + (lw * d + (0.5 * cw * d) * (cu + ch[v]))
+                    mm = q - 8
+                    if mm == m or switch_cost == np.inf:
+                        continue
+                    v = mm * plane + i * C + j
+                    if not op[v] or done[v]:
+                        continue
+                    nd = d0 + switch_cost
                 if nd < dist[v]:
                     dist[v] = nd
                     bk = max(int(nd / delta), b + 1) % nbuckets
-                    cell[used] = v
+                    node[used] = v
                     link[used] = head[bk]
                     head[bk] = used
                     used += 1
                     pending += 1
         b += 1
-    return dist.reshape(R, C)
+    return dist.reshape(M, R, C)
 
 
 # --------------------------------------------------------------------------- A*
 
 @numba.njit(cache=True)   # no nogil: the clock is read in object mode
-def astar(F, cost, hxy, goal_k, goal_i, goal_j, goal_modes, sources, lw, cw, r, turn_cost, switch_cost,
+def astar(F, cost, hmrc, goal_k, goal_i, goal_j, goal_modes, sources, lw, cw, r, turn_cost, switch_cost,
           deadline):
     """A* from the `sources` nodes to any state (m, goal_k, goal_i, goal_j) with ``goal_modes[m]``.
 
-    ``h(m, k, i, j) = hxy[i, j] + turn_cost * bins_apart(k, goal_k)`` must be consistent
-    (``astar.heuristic``); states with ``h = inf`` are not pushed. Ties on ``g + h`` go to
+    ``h(m, k, i, j) = hmrc[m, i, j] + turn_cost * bins_apart(k, goal_k)`` must be consistent
+    (``astar.relaxed_heuristic``); states with ``h = inf`` are not pushed. Ties on ``g + h`` go to
     the larger ``g``. ``deadline``: ``time.perf_counter()`` value past which the search
     stops (checked every 16384 expansions and before the first).
 
@@ -271,7 +292,7 @@ def astar(F, cost, hxy, goal_k, goal_i, goal_j, goal_modes, sources, lw, cw, r, 
         i = (s // C) % R
         j = s % C
         k = (s // (R * C)) % K
-        h = hxy[i, j] + turn_cost * bins_apart(k, goal_k, K)
+        h = hmrc[s // (K * R * C), i, j] + turn_cost * bins_apart(k, goal_k, K)
         if state[s] == 0 and h < np.inf:
             state[s] = 1
             g[s] = 0.0
@@ -319,7 +340,7 @@ def astar(F, cost, hxy, goal_k, goal_i, goal_j, goal_modes, sources, lw, cw, r, 
                 vj = v % C
                 vi = (v // C) % R
                 vk = (v // (R * C)) % K
-                h = hxy[vi, vj] + turn_cost * bins_apart(vk, goal_k, K)
+                h = hmrc[v // (K * R * C), vi, vj] + turn_cost * bins_apart(vk, goal_k, K)
                 if h < np.inf:
                     state[v] = 1
                     g[v] = gv

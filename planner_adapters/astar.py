@@ -48,7 +48,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -217,12 +217,32 @@ def heuristic(grid: PlanningGrid, model: CostModel, goal_cell: tuple[int, int], 
     return h_xy[None] + model.turn_cost * bins[:, None, None]
 
 
-def relaxed_heuristic(grid: PlanningGrid, model: CostModel, cell: tuple[int, int]) -> NDArray[np.float64]:
-    """``h_xy`` of :func:`heuristic` (rows, cols), the exact relaxed cost to (or from: the grid
-    is symmetric) `cell`, by a numba Dijkstra run; inf = unreachable."""
-    open_xy, cheapest = relaxed_layers(grid)
-    return _kernels.relaxed_costs(open_xy, cheapest, model.length_weight, model.cost_weight, grid.resolution,
-                                  int(cell[0]), int(cell[1]))
+def relaxed_heuristic(grid: PlanningGrid, model: CostModel, cell: tuple[int, int],
+                      modes: Sequence[int] | None = None) -> NDArray[np.float64]:
+    """The fast path's ``h_m(i, j)``, (M, rows, cols): the exact cost to (or from: the graph is
+    symmetric) `cell` in one of `modes` (default all) on the grid relaxed over headings.
+
+    Nodes are (mode, cell) where the mode stands in some bin, moves the 8-connected
+    translations of the lattice (no corner cutting) and the switches (``switch_cost``)
+    where both modes stand; a numba Dijkstra run. Every lattice move maps to a relaxed move
+    costing no more, so ``h = h_m(i, j) + turn_cost * bins(k, goal_bin)`` is consistent, and
+    tighter than :func:`heuristic` where the modes' costs differ (it pays for switching).
+    When switching costs less than 1/16 of a level step (``length_weight * resolution``),
+    it relaxes over modes too, as :func:`heuristic` (the bucket queue would need too many
+    buckets).
+    """
+    M, _, R, C = grid.feasible.shape
+    i, j = int(cell[0]), int(cell[1])
+    r, lw, cw = grid.resolution, model.length_weight, model.cost_weight
+    if M == 1 or model.switch_cost < lw * r / 16:
+        open_xy, cheapest = relaxed_layers(grid)
+        h = _kernels.relaxed_costs(open_xy[None], cheapest[None], lw, cw, r, math.inf, np.array([i * C + j]))
+        return np.repeat(h, M, axis=0)
+    standing = grid.feasible.any(axis=1)
+    cheapest = np.where(standing, np.where(np.isfinite(grid.cost), grid.cost, np.nan), np.nan)
+    chosen = range(M) if modes is None else modes
+    sources = np.array([(m * R + i) * C + j for m in chosen], dtype=np.int64)
+    return _kernels.relaxed_costs(standing, cheapest, lw, cw, r, model.switch_cost, sources)
 
 
 @dataclass(frozen=True)
@@ -343,14 +363,14 @@ def solve(problem: _Problem, kind: str, time_limit: float | None, options: Mappi
         stats.update(search_s=time.perf_counter() - t2, rounds=res.rounds, settled=res.settled)
         nodes, status = res.nodes, res.status
     else:
-        hxy = relaxed_heuristic(grid, model, (int(gi), int(gj)))
+        hmrc = relaxed_heuristic(grid, model, (int(gi), int(gj)), problem.goal_modes)
         stats["heuristic_s"] = time.perf_counter() - t0
-        if not np.isfinite(hxy[si, sj]):
+        if not np.isfinite(hmrc[list(problem.start_modes), si, sj]).any():
             return Plan.failed(kind, "no_path", grid.frame, time.perf_counter() - t0, stats)
         t2 = time.perf_counter()
         goal_modes = np.zeros(M, dtype=bool)
         goal_modes[list(problem.goal_modes)] = True
-        code, path, settled = _kernels.astar(np.ascontiguousarray(grid.feasible), _finite_cost(grid), hxy, gk, int(gi), int(gj), goal_modes,
+        code, path, settled = _kernels.astar(np.ascontiguousarray(grid.feasible), _finite_cost(grid), hmrc, gk, int(gi), int(gj), goal_modes,
                                              sources, model.length_weight, model.cost_weight, grid.resolution,
                                              model.turn_cost, model.switch_cost, deadline)
         stats.update(search_s=time.perf_counter() - t2, settled=int(settled))

@@ -221,9 +221,9 @@ class Replanner:
         (si,), (sj,) = grid.cells([problem.start[:2]])
         sk = int(grid.bins(problem.start[2]))
         gk, gi, gj = self._goal_at
-        hxy = relaxed_heuristic(grid, model, (int(si), int(sj)))
+        hxy = relaxed_heuristic(grid, model, (int(si), int(sj)), problem.start_modes)
         stats["heuristic_s"] = time.perf_counter() - t0
-        if not np.isfinite(hxy[gi, gj]):
+        if not np.isfinite(hxy[self._goal_modes, gi, gj]).any():
             return Plan.failed(PLANNER_NAME, "no_path", grid.frame, time.perf_counter() - t0, stats)
         self._hxy = hxy
         self._at = np.array([sk, si, sj, gk, gi, gj], dtype=np.int64)
@@ -295,17 +295,9 @@ class Replanner:
             return fresh("the goal's cell is not where the shift puts it")
         if not np.array_equal(goal_modes, self._goal_modes):
             return fresh("the modes feasible on the goal changed")
-        F_old, cost_old = self._F, self._cost
-        if shift != (0, 0):
-            F_old, cost_old = _shifted(F_old, shift, False), _shifted(cost_old, shift, np.nan)
-            self._shift_search(shift)
         F_new = np.ascontiguousarray(new.feasible)
         cost_new = _finite_cost(new)
-        changed = (F_old != F_new).any(axis=(0, 1))
-        stand_new = F_new.any(axis=1)
-        c_old = np.where(F_old.any(axis=1), cost_old, np.nan)
-        c_new = np.where(stand_new, cost_new, np.nan)
-        changed |= ~((c_old == c_new) | (np.isnan(c_old) & np.isnan(c_new))).all(axis=0)
+        changed = _dstar.changed_cells(self._F, self._cost, F_new, cost_new, shift[0], shift[1])
         n_changed = int(changed.sum())
         touched = _dilate(changed)
         if shift != (0, 0):
@@ -315,6 +307,8 @@ class Replanner:
         if cells.size > self.refresh_fraction * R * C:
             return fresh(f"{cells.size / (R * C):.0%} of the cells changed or neighbour a change "
                          f"(> refresh_fraction {self.refresh_fraction:g})", n_changed)
+        if shift != (0, 0):
+            self._shift_search(shift)
         self._adopt(new, F_new, cost_new)
         M, K = F_new.shape[:2]
         nodes = (np.arange(M * K, dtype=np.int64)[:, None] * (R * C) + cells[None, :]).ravel()
@@ -360,16 +354,16 @@ class Replanner:
         self._hn[0] = 0
         gk, gi, gj = self._goal_at
         M, K, R, C = self._F.shape
-        self._hxy = np.zeros((R, C))
         self._at = np.array([0, 0, 0, gk, gi, gj], dtype=np.int64)
         self._start_modes = np.zeros(M, dtype=bool)
         goals = ((np.flatnonzero(self._goal_modes) * K + gk) * R + gi) * C + gj
         self._touch(goals.astype(np.int64))
 
     def _touch(self, nodes: NDArray[np.int64]) -> None:
+        """Recompute the look-ahead of `nodes` and requeue them (the queue is rekeyed before each search)."""
         self._hk1, self._hk2, self._hv = _dstar.touch(
-            nodes, self._F, self._cost, self._hxy, self._wts, self._at, self._start_modes, self._goal_modes, self._g,
-            self._rhs, self._pos, self._hk1, self._hk2, self._hv, self._hn)
+            nodes, self._F, self._cost, self._g, self._rhs, self._pos, self._hk1, self._hk2, self._hv, self._hn,
+            self._wts, self._at, self._start_modes, self._goal_modes)
 
     def _shift_search(self, shift: tuple[int, int]) -> None:
         """Move the search's values and queue with their cells (new (i, j) = old (i + di, j + dj))."""

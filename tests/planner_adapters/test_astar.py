@@ -348,30 +348,43 @@ def test_time_limit_stops_a_search_between_rounds(monkeypatch):
     assert p.status == "timeout" and not p.solved
 
 
-def test_200_x_200_x_16_x_2_without_loops_over_cells():
-    """The issue's size: 1.28 M states, about 10 M edges, built vectorised and searched by csgraph."""
-    rng = np.random.default_rng(0)
-    R = C = 200
-    K = 16
-    obstacles = rng.random((R, C)) < 0.004
+def terrain_layers(rows=200, cols=200, K=16, seed=0, clear=((10, 30), (170, 190))):
+    """Feasibility and cost of a cluttered floor at 0.1 m: posts (grown per mode and per bin: walk
+    by 1-2 cells, crawl by 2-3), a smooth cost field in [0, 0.9], a closed border two cells wide;
+    the squares ``clear`` (row/col ranges) have no post. Returns ``(feasible, cost)`` dicts."""
     from scipy.ndimage import binary_dilation, gaussian_filter
-    obstacles = binary_dilation(obstacles, iterations=3)
-    obstacles[10:30, 10:30] = obstacles[170:190, 170:190] = False
-    cost = gaussian_filter(rng.random((R, C)), 3)
+    rng = np.random.default_rng(seed)
+    obstacles = binary_dilation(rng.random((rows, cols)) < 0.004, iterations=3)
+    for a, b in clear:
+        obstacles[a:b, a:b] = False
+    cost = gaussian_filter(rng.random((rows, cols)), 3)
     cost = 0.9 * (cost - cost.min()) / (cost.max() - cost.min())
     feasible = {}
     for m, grow in (("walk", 1), ("crawl", 2)):
         f = np.stack([~binary_dilation(obstacles, iterations=grow + (k % 4 == 0)) for k in range(K)])
         f[:, :2] = f[:, -2:] = f[:, :, :2] = f[:, :, -2:] = False
         feasible[m] = f
-    ans = answer(feasible, {"walk": cost, "crawl": cost}, resolution=0.1, modes=["walk", "crawl"])
-    t0 = time.perf_counter()
-    p = plan(ans, (2.05, 2.05, 0.0), (18.05, 18.05, 1.0))
-    elapsed = time.perf_counter() - t0
-    assert p.solved and p.stats["states"] == 200 * 200 * 16 * 2
-    assert p.stats["settled"] < 0.05 * p.stats["states"]          # the heuristic prunes the search
-    assert elapsed < 20.0, p.stats                                  # about 1 s on one core
-    assert path_is_feasible(ans, p.waypoints, p.modes)
+    return feasible, {"walk": cost, "crawl": cost.copy()}
+
+
+def issue_lattice_answer(seed=0):
+    """The issue's size: 200 x 200 cells at 0.1 m, 16 yaw bins, 2 modes (1.28 M states)."""
+    feasible, cost = terrain_layers(seed=seed)
+    return answer(feasible, cost, resolution=0.1, modes=["walk", "crawl"])
+
+
+def test_200_x_200_x_16_x_2_fast_and_reference_agree():
+    """The issue's size: 1.28 M states, about 10 M edges. The reference builds them vectorised and
+    searches with csgraph; the fast path generates them on the fly. Same optimum, both pruned."""
+    ans = issue_lattice_answer()
+    plans = {impl: plan(ans, (2.05, 2.05, 0.0), (18.05, 18.05, 1.0), options={"implementation": impl})
+             for impl in astar.IMPLEMENTATIONS}
+    for p in plans.values():
+        assert p.solved and p.stats["states"] == 200 * 200 * 16 * 2
+        assert p.stats["settled"] < 0.05 * p.stats["states"]          # the heuristic prunes the search
+        assert path_is_feasible(ans, p.waypoints, p.modes)
+    assert plans["fast"].cost == pytest.approx(plans["reference"].cost, rel=1e-12)
+    assert plans["fast"].stats["lattice_cost"] == pytest.approx(plans["reference"].stats["lattice_cost"], rel=1e-12)
 
 
 def test_doctests():
