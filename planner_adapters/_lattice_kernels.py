@@ -175,7 +175,7 @@ def relaxed_costs(open_m, cheapest, lw, cw, r, switch_cost, sources):
     dist = np.full(N, np.inf)
     op = open_m.ravel()
     ch = cheapest.ravel()
-    done = np.zeros(N, np.bool_)
+    avail = op.copy()                                # open and not settled yet
     cmax = 0.0
     for q in range(N):
         if op[q] and ch[q] > cmax:
@@ -186,11 +186,14 @@ def relaxed_costs(open_m, cheapest, lw, cw, r, switch_cost, sources):
         delta = min(delta, switch_cost)
         w_max = max(w_max, switch_cost)
     delta *= 1.0 - 1e-9
+    per_bucket = 1.0 / delta
     nbuckets = int(w_max / delta) + 2
-    head = np.full(nbuckets, -1, np.int64)
+    head = np.full(nbuckets, -1, np.int32)
     cap = (8 + M) * N + sources.shape[0] + 1         # each node is pushed at most once per neighbour
     link = np.empty(cap, np.int32)
     node = np.empty(cap, np.int32)
+    w_side, w_diag = lw * r, lw * r * _SQRT2
+    c_side, c_diag = 0.5 * cw * r, 0.5 * cw * r * _SQRT2
     used = 0
     for s in sources:
         if op[s] and dist[s] > 0.0:
@@ -208,49 +211,51 @@ def relaxed_costs(open_m, cheapest, lw, cw, r, switch_cost, sources):
             u = node[e]
             e = link[e]
             pending -= 1
-            if done[u]:
+            if not avail[u]:
                 continue
-            done[u] = True
+            avail[u] = False
             d0 = dist[u]
             m = u // plane
-            i = (u - m * plane) // C
-            j = u % C
+            rest = u - m * plane
+            i = rest // C
+            j = rest - i * C
             cu = ch[u]
-            base = m * plane
-            for q in range(8 + M):
-                if q < 8:
-                    di = _DI[q]
-                    dj = _DJ[q]
-                    a = i + di
-                    c = j + dj
-                    if a < 0 or a >= R or c < 0 or c >= C:
+            for q in range(8):
+                di = _DI[q]
+                dj = _DJ[q]
+                a = i + di
+                c = j + dj
+                if a < 0 or a >= R or c < 0 or c >= C:
+                    continue
+                v = u + di * C + dj
+                if not avail[v]:
+                    continue
+                if di != 0 and dj != 0:
+                    if not (op[u + di * C] and op[u + dj]):
                         continue
-                    v = base + a * C + c
-                    if not op[v] or done[v]:
-                        continue
-                    if di != 0 and dj != 0:
-                        if not (op[base + a * C + j] and op[base + i * C + c]):
-                            continue
-                        d = r * _SQRT2
-                    else:
-                        d = r
-                    nd = d0 + (lw * d + (0.5 * cw * d) * (cu + ch[v]))
+                    nd = d0 + (w_diag + c_diag * (cu + ch[v]))
                 else:
-                    mm = q - 8
-                    if mm == m or switch_cost == np.inf:
-                        continue
-                    v = mm * plane + i * C + j
-                    if not op[v] or done[v]:
-                        continue
-                    nd = d0 + switch_cost
+                    nd = d0 + (w_side + c_side * (cu + ch[v]))
                 if nd < dist[v]:
                     dist[v] = nd
-                    bk = max(int(nd / delta), b + 1) % nbuckets
+                    bk = max(int(nd * per_bucket), b + 1) % nbuckets
                     node[used] = v
                     link[used] = head[bk]
                     head[bk] = used
                     used += 1
                     pending += 1
+            if switch_cost < np.inf:
+                nd = d0 + switch_cost
+                for mm in range(M):
+                    v = mm * plane + rest
+                    if mm != m and avail[v] and nd < dist[v]:
+                        dist[v] = nd
+                        bk = max(int(nd * per_bucket), b + 1) % nbuckets
+                        node[used] = v
+                        link[used] = head[bk]
+                        head[bk] = used
+                        used += 1
+                        pending += 1
         b += 1
     return dist.reshape(M, R, C)
 

@@ -44,7 +44,8 @@ A 3 x 8 corridor at 1 m; a post appears in the middle row, then the window rolls
 >>> import numpy as np
 >>> grid = {"frame": "map", "resolution": 1.0, "origin": [0.0, 0.0], "shape": [3, 8], "yaw_bins": 1}
 >>> free = {"feasible/walk": np.ones((1, 3, 8), np.uint8), "cost/walk": np.zeros((3, 8), np.float32)}
->>> rp = Replanner({"grid": grid, "layers": free}, goal=(7.5, 1.5, 0.0), cost_weight=0.0)
+>>> rp = Replanner({"grid": grid, "layers": free}, goal=(7.5, 1.5, 0.0), cost_weight=0.0,
+...                refresh_fraction=1.0)                     # a tiny map: repair whatever changes
 >>> rp.plan((0.5, 1.5, 0.0)).cost
 7.0
 >>> post = {**free, "feasible/walk": free["feasible/walk"].copy()}
@@ -80,8 +81,12 @@ from .planning import (DEFAULT_COST_WEIGHT, DEFAULT_LENGTH_WEIGHT, DEFAULT_SWITC
 
 __all__ = ["Replanner", "MapChange", "DEFAULT_REFRESH_FRACTION", "PLANNER_NAME"]
 
-DEFAULT_REFRESH_FRACTION = 0.5
-"""Fraction of the cells that may change (with their neighbours) before an update starts afresh."""
+DEFAULT_REFRESH_FRACTION = 0.02
+"""Fraction of the cells that may change (with their neighbours) before an update starts afresh.
+
+Requeueing a state costs about as much as a fresh search's expansion, and a fresh search
+on the 200 x 200 x 16 x 2 lattice costs about as much as requeueing 1-2 % of the cells'
+states (BENCHMARKS.md, "Planning")."""
 PLANNER_NAME = "dstar_lite"
 """``Plan.planner`` of the replanner's plans."""
 _ORIGIN_TOL_CELLS = 1e-6       # an origin shift within this of whole cells is whole cells
