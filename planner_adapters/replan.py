@@ -27,8 +27,8 @@ When the window rolls
 A terrain map that follows the robot moves its origin by whole cells. The update then
 re-anchors the search: new cell ``(i, j)`` is old cell ``(i + di, j + dj)``; the values
 move with their cells, cells that left the window are dropped, cells that entered it are
-new (unknown to the search), and the cells on the window's border are requeued (their
-moves out of the window are gone). The goal is a fixed pose in the grid's frame.
+new (unknown to the search), and the cells on the border that the old window extended
+beyond are requeued (their moves out of the window are gone). The goal is a fixed pose in the grid's frame.
 
 The next plan starts afresh (``MapChange.reused`` is False, with the reason) when the
 frame, resolution, shape, yaw bins or modes change, when the origin moves by a fraction
@@ -109,7 +109,8 @@ class MapChange:
         Cells whose feasibility (any mode, any bin) or cost (any mode) changed, cells that
         entered the window included.
     touched_states : int
-        States requeued (on a changed cell, next to one, or on the window's border).
+        States requeued (on a changed cell, next to one, or on the border the old window
+        extended beyond).
     time_s : float
         Wall time of the update [s].
     """
@@ -211,16 +212,15 @@ class Replanner:
         """
         t0 = time.perf_counter()
         grid, model = self._grid, self.model
+        reused = self._fresh_reason == ""
+        stats: dict[str, Any] = {"states": self._n, "reused": reused, "fresh_reason": self._fresh_reason,
+                                 "touched": self._touched}
         if self._goal_at is None:
             _pose("start", start)
-            return Plan.failed(PLANNER_NAME, "invalid_goal", grid.frame, time.perf_counter() - t0,
-                               {"fresh_reason": "the goal is outside the grid"})
+            return Plan.failed(PLANNER_NAME, "invalid_goal", grid.frame, time.perf_counter() - t0, stats)
         problem, status = _problem(grid, start, self.goal, model, start_mode, self.goal_mode, None)
-        stats: dict[str, Any] = {"states": self._n}
         if status is not None:
             return Plan.failed(PLANNER_NAME, status, grid.frame, time.perf_counter() - t0, stats)
-        reused = self._fresh_reason == ""
-        stats.update(reused=reused, fresh_reason=self._fresh_reason, touched=self._touched)
         if not reused:
             self._reset()
         (si,), (sj,) = grid.cells([problem.start[:2]])
@@ -277,19 +277,19 @@ class Replanner:
         shift = (0, 0)
 
         def fresh(reason: str, changed: int = 0) -> MapChange:
-            self._adopt(new)
             self._fresh_reason = self._fresh_reason or reason
+            self._adopt(new)
             return MapChange(False, self._fresh_reason, shift, changed, 0, time.perf_counter() - t0)
 
-        if self._fresh_reason:                      # no search to repair yet
-            return fresh(self._fresh_reason)
         reason = _geometry_change(old, new)
         if reason:
             return fresh(reason)
         fy, fx = ((new.origin[1] - old.origin[1]) / old.resolution, (new.origin[0] - old.origin[0]) / old.resolution)
-        shift = (int(round(fy)), int(round(fx)))
-        if abs(fy - shift[0]) > _ORIGIN_TOL_CELLS or abs(fx - shift[1]) > _ORIGIN_TOL_CELLS:
+        if abs(fy - round(fy)) > _ORIGIN_TOL_CELLS or abs(fx - round(fx)) > _ORIGIN_TOL_CELLS:
             return fresh(f"the origin moved by a fraction of a cell ({fy:.3f}, {fx:.3f} cells)")
+        shift = (int(round(fy)), int(round(fx)))
+        if self._fresh_reason:                      # no search to repair yet
+            return fresh(self._fresh_reason)
         R, C = old.shape
         if abs(shift[0]) >= R or abs(shift[1]) >= C:
             return fresh(f"the origin moved by the whole window ({shift[0]}, {shift[1]} cells)")
@@ -305,9 +305,15 @@ class Replanner:
         changed = _dstar.changed_cells(self._F, self._cost, F_new, cost_new, shift[0], shift[1])
         n_changed = int(changed.sum())
         touched = _dilate(changed)
-        if shift != (0, 0):
-            touched[[0, -1], :] = True
-            touched[:, [0, -1]] = True
+        # the border the old window extended beyond: its moves out of the window are gone
+        if shift[0] > 0:
+            touched[0, :] = True
+        elif shift[0] < 0:
+            touched[-1, :] = True
+        if shift[1] > 0:
+            touched[:, 0] = True
+        elif shift[1] < 0:
+            touched[:, -1] = True
         cells = np.flatnonzero(touched)
         if cells.size > self.refresh_fraction * R * C:
             return fresh(f"{cells.size / (R * C):.0%} of the cells changed or neighbour a change "

@@ -14,7 +14,7 @@ measured back to back in the same run, each figure a median over its repeats:
 
    - ``local``: a post (disc, radius 2-4 cells) appears on the path 1-4 m ahead of the
      robot, or the last one disappears, and the cost of a 1 x 1 m patch changes;
-   - ``rolling``: a 200 x 200 window of a 30 x 30 m world, re-centred on the robot (the
+   - ``rolling``: a 200 x 200 window of a 40 x 40 m world, re-centred on the robot (the
      origin moves by whole cells), with the same local changes;
    - ``jitter`` (a fused map's noise): every cell within 3 m of the robot gets a new cost
      (+-0.02), with the same local changes.
@@ -94,7 +94,7 @@ def one_shot(quick: bool) -> dict[str, Any]:
 
 
 class _World:
-    """A 30 x 30 m world (or the 20 x 20 m window alone) and its changes over time."""
+    """A 40 x 40 m world (or the 20 x 20 m window alone) and its changes over time."""
 
     def __init__(self, rows: int, seed: int) -> None:
         self.feasible, self.cost = terrain_layers(rows, rows, seed=seed, clear=((10, 40), (rows - 40, rows - 10)))
@@ -131,11 +131,10 @@ def _free_near(world: _World, x: float, y: float) -> tuple[float, float, float]:
 def replanning(scene: str, steps: int, seed: int) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     rolling = scene == "rolling"
-    world = _World(300 if rolling else WINDOW, seed)
+    world = _World(400 if rolling else WINDOW, seed)
     rows = world.feasible["walk"].shape[1]
     start_w = (2.05, 2.05, 0.0)
     goal_w = ((rows - 25) * RES_M + 0.05, (rows - 25) * RES_M + 0.05, 0.0)
-    i0 = j0 = 0
 
     def window_at(x: float, y: float) -> tuple[int, int]:
         if not rolling:
@@ -144,8 +143,9 @@ def replanning(scene: str, steps: int, seed: int) -> dict[str, Any]:
         j = int(round(x / RES_M)) - WINDOW // 2
         return int(np.clip(i, 0, rows - WINDOW)), int(np.clip(j, 0, rows - WINDOW))
 
-    if rolling:   # the goal must stay inside every window: put it 9 m from the start
-        goal_w = _free_near(world, start_w[0] + 9.0, start_w[1] + 6.0)
+    if rolling:   # start mid-world, the goal 9 m ahead (inside every window on the way)
+        start_w = _free_near(world, 12.0, 12.0)
+        goal_w = _free_near(world, start_w[0] + 9.0, start_w[1] + 4.0)
     i0, j0 = window_at(*start_w[:2])
     ans = world.answer(i0, j0)
     rp = Replanner(ans, goal_w)

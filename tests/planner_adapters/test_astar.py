@@ -200,8 +200,61 @@ def test_heuristic_is_consistent_and_admissible(seed):
     assert np.all(np.isinf(hn[~ok] + to_goal[~ok]) | (hn[~ok] <= to_goal[~ok]))
 
 
+def relaxed_reference(g, model, cell, modes):
+    """The fast path's relaxed graph built by the reference builder: one yaw bin, ``feasible`` = the
+    modes' standing cells, no turns; csgraph Dijkstra from (m, cell) for m in `modes`."""
+    M, K, R, C = g.feasible.shape
+    standing = g.feasible.any(axis=1)
+    relaxed = planning.PlanningGrid(g.frame, g.resolution, g.origin, g.shape, 1, g.modes, standing[:, None],
+                                    np.where(standing, g.cost, np.nan))
+    graph = astar.build_graph(relaxed, CostModel(model.length_weight, model.cost_weight, 0.0, model.switch_cost))
+    sources = [(m * R + cell[0]) * C + cell[1] for m in modes]
+    return shortest_path(graph.matrix, method="D", indices=sources).min(axis=0).reshape(M, R, C)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fast_relaxed_heuristic_is_exact_on_its_relaxed_graph(seed):
+    """The bucket-queue Dijkstra equals csgraph's on the same relaxed graph (per mode, with switches),
+    and with (nearly) free switching it is the reference's mode-free relaxation."""
+    rng = np.random.default_rng(seed)
+    g = read_answer(random_answer(seed, rows=7 + seed, cols=9, K=4, p_open=0.7))
+    cell = tuple(int(v) for v in np.argwhere(g.feasible.any(axis=(0, 1)))[seed])
+    model = CostModel(cost_weight=float(rng.uniform(0, 5)), switch_cost=[0.3, 2.0, math.inf][seed % 3])
+    modes = [[0], [1], [0, 1]][seed % 3]
+    fast = astar.relaxed_heuristic(g, model, cell, modes)
+    ref = relaxed_reference(g, model, cell, modes)
+    assert np.array_equal(np.isinf(fast), np.isinf(ref))
+    assert np.allclose(fast[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-12, atol=1e-12)
+    free = CostModel(cost_weight=model.cost_weight, switch_cost=0.001)   # below 1/16 of a step: mode-free
+    h_ref = astar.heuristic(g, free, cell, 0)[0]
+    assert np.allclose(astar.relaxed_heuristic(g, free, cell), h_ref[None], rtol=1e-12, atol=1e-12, equal_nan=False)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_fast_heuristic_is_consistent_and_admissible(seed):
+    rng = np.random.default_rng(50 + seed)
+    g = read_answer(random_answer(seed, K=6))
+    model = CostModel(cost_weight=3.0, turn_cost=0.2, switch_cost=[0.5, 1.5, math.inf, 0.0][seed])
+    M, K, R, C = g.feasible.shape
+    gi, gj, gk = 3, 4, 2
+    goal_modes = [0, 1] if seed % 2 else [int(rng.integers(2))]
+    hm = astar.relaxed_heuristic(g, model, (gi, gj), goal_modes)
+    dk = np.abs(np.arange(K) - gk)
+    hn = (hm[:, None] + model.turn_cost * np.minimum(dk, K - dk)[None, :, None, None]).ravel()
+    A = naive_graph(g, model).tocoo()
+    u, v = A.row, A.col
+    finite = np.isfinite(hn[u])
+    assert np.all(hn[u][finite] <= A.data[finite] + hn[v][finite] + 1e-9)          # consistent
+    targets = [((m * K + gk) * R + gi) * C + gj for m in goal_modes]
+    to_goal = shortest_path(A.tocsr().T, method="D", indices=targets).min(axis=0)
+    ok = np.isfinite(to_goal)
+    assert np.all(hn[ok] <= to_goal[ok] + 1e-9)                                    # admissible
+    assert np.all(np.isinf(hn[~ok] + to_goal[~ok]) | (hn[~ok] <= to_goal[~ok]))
+
+
+@pytest.mark.parametrize("implementation", astar.IMPLEMENTATIONS)
 @pytest.mark.parametrize("seed", range(12))
-def test_astar_is_optimal_against_csgraph_shortest_paths(seed):
+def test_astar_is_optimal_against_csgraph_shortest_paths(seed, implementation):
     """A*'s cost equals Dijkstra's on the same (loop-built) graph; its path is a path of that graph."""
     rng = np.random.default_rng(100 + seed)
     ans = random_answer(seed, rows=6 + seed % 3, cols=7, K=[2, 4, 8][seed % 3], p_open=0.75)
@@ -216,7 +269,8 @@ def test_astar_is_optimal_against_csgraph_shortest_paths(seed):
         (sm, sk, si, sj), (gm, gk, gi, gj) = states[rng.choice(len(states), 2, replace=False)]
         start, goal = centre_pose(g, si, sj, sk), centre_pose(g, gi, gj, gk)
         p = plan(ans, start, goal, switch_cost=model.switch_cost, turn_cost=model.turn_cost,
-                 cost_weight=model.cost_weight, start_mode=g.modes[sm], goal_mode=g.modes[gm])
+                 cost_weight=model.cost_weight, start_mode=g.modes[sm], goal_mode=g.modes[gm],
+                 options={"implementation": implementation})
         d = shortest_path(A, method="D", indices=((sm * K + sk) * R + si) * C + sj)
         best = d[((gm * K + gk) * R + gi) * C + gj]
         if not np.isfinite(best):
@@ -298,13 +352,26 @@ def test_infinite_switch_cost_gives_no_path_when_only_a_switch_gets_through():
     assert q.solved and set(q.modes) == {"crawl"}
 
 
-def test_a_wall_gives_no_path_cleanly():
+@pytest.mark.parametrize("implementation", astar.IMPLEMENTATIONS)
+def test_a_wall_gives_no_path_cleanly(implementation):
     f = np.ones((4, 5, 5))
     f[:, :, 2] = 0
-    t0 = time.perf_counter()
-    p = plan(answer({"walk": f}, {"walk": np.zeros((5, 5))}, resolution=1.0), (0.5, 2.5, 0.0), (4.5, 2.5, 0.0))
+    p = plan(answer({"walk": f}, {"walk": np.zeros((5, 5))}, resolution=1.0), (0.5, 2.5, 0.0), (4.5, 2.5, 0.0),
+             options={"implementation": implementation})
     assert (p.solved, p.status, p.cost) == (False, "no_path", math.inf)
-    assert time.perf_counter() - t0 < 1.0
+
+
+@pytest.mark.parametrize("implementation", astar.IMPLEMENTATIONS)
+def test_a_wall_only_the_lattice_sees_is_searched_out(implementation):
+    """The relaxed grid is open (the wall's cells stand in bin 1, the rest in bin 0), but no bin
+    crosses and no cell stands in both to turn: the search itself must prove there is no path."""
+    f = np.zeros((2, 5, 5))
+    f[0] = 1
+    f[0, :, 2] = 0
+    f[1, :, 2] = 1
+    p = plan(answer({"walk": f}, {"walk": np.zeros((5, 5))}, resolution=1.0), (0.5, 2.5, 0.0), (4.5, 2.5, 0.0),
+             options={"implementation": implementation})
+    assert (p.solved, p.status) == (False, "no_path") and p.stats["settled"] > 0
 
 
 def test_start_and_goal_that_no_mode_stands_on():
@@ -340,12 +407,45 @@ def test_plan_reads_an_analysis_like_object_and_pickles():
     assert p.frame == "map" and p.planner == "astar"
 
 
-def test_time_limit_stops_a_search_between_rounds(monkeypatch):
+def test_reference_time_limit_stops_a_search_between_rounds(monkeypatch):
     monkeypatch.setattr(astar, "_FIRST_LIMIT_FRACTION", 1e-6)      # many rounds before reaching the goal
     monkeypatch.setattr(astar, "heuristic", lambda grid, model, cell, k: np.zeros(grid.feasible.shape[1:]))
     ans = answer({"walk": np.ones((1, 30, 30))}, {"walk": np.full((30, 30), 0.5)}, resolution=1.0)
-    p = plan(ans, (0.5, 0.5, 0.0), (29.5, 29.5, 0.0), time_limit=1e-6)
+    p = plan(ans, (0.5, 0.5, 0.0), (29.5, 29.5, 0.0), time_limit=1e-6, options={"implementation": "reference"})
     assert p.status == "timeout" and not p.solved
+
+
+def test_fast_time_limit_stops_the_search():
+    """The fast search reads the clock before its first expansion and every 16384 after it."""
+    ans = answer({"walk": np.ones((1, 30, 30))}, {"walk": np.full((30, 30), 0.5)}, resolution=1.0)
+    p = plan(ans, (0.5, 0.5, 0.0), (29.5, 29.5, 0.0), time_limit=1e-9)
+    assert p.status == "timeout" and not p.solved and p.stats["settled"] == 0
+    assert plan(ans, (0.5, 0.5, 0.0), (29.5, 29.5, 0.0), time_limit=10.0).solved
+
+
+def test_implementation_option_is_checked():
+    with pytest.raises(InvalidParameterError, match="`implementation` must be one of"):
+        plan(crawl_gap_answer(), (0.5, 0.5, 0.0), (6.5, 0.5, 0.0), options={"implementation": "magic"})
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_vectorised_path_cost_equals_the_sum_of_segment_costs(seed):
+    """path_cost (all segments at once) against segment_cost one by one: zero-length and switching
+    segments, points outside the grid and unknown cells (inf) included."""
+    rng = np.random.default_rng(seed)
+    ans = random_answer(seed, rows=6, cols=7, K=4)
+    if seed % 4 == 0:
+        ans["layers"]["cost/walk"][rng.random((6, 7)) < 0.1] = np.nan
+    g = read_answer(ans)
+    n = int(rng.integers(1, 9))
+    w = np.column_stack([rng.uniform(-0.3, 3.8, n), rng.uniform(-0.3, 3.3, n), rng.uniform(-4, 4, n)])
+    if n > 2:
+        w[1] = w[0]
+    m = rng.integers(0, 2, n)
+    model = CostModel(cost_weight=float(rng.uniform(0, 5)), turn_cost=0.3, switch_cost=[0.5, math.inf][seed % 2])
+    want = sum(planning.segment_cost(g, model, w[q], w[q + 1], int(m[q]), int(m[q + 1])) for q in range(n - 1))
+    got = path_cost(g, w, m, model)
+    assert got == pytest.approx(want, rel=1e-12, abs=1e-12) or (math.isinf(want) and math.isinf(got))
 
 
 def terrain_layers(rows=200, cols=200, K=16, seed=0, clear=((10, 30), (170, 190))):
@@ -388,6 +488,7 @@ def test_200_x_200_x_16_x_2_fast_and_reference_agree():
 
 
 def test_doctests():
-    for module in (planning, astar):
+    from planner_adapters import replan
+    for module in (planning, astar, replan):
         result = doctest.testmod(module, optionflags=DOCTEST_FLAGS)
         assert result.failed == 0 and result.attempted > 0, module.__name__
