@@ -16,8 +16,23 @@ exists when ``feasible/<m>[k, i, j] == 1`` (and ``cost/<m>`` is known). Moves:
 This is the segment cost of :mod:`planner_adapters.planning` evaluated on these moves, so
 OMPL's objective scores an A* path at the same cost.
 
-The search
-----------
+The search (``implementation="fast"``, the default)
+-------------------------------------------------
+A* with a binary heap in one numba kernel (:mod:`planner_adapters._lattice_kernels`) that
+generates the moves of a state when it expands it: nothing is built per lattice state, and
+the kernel touches only the states it reaches (a few hundred to a few thousand of the
+1.28 M of a 200 x 200 x 16 x 2 lattice). Ties on ``g + h`` go to the larger ``g``. The
+heuristic (:func:`relaxed_heuristic`) is ``h = h_m(i, j) + turn_cost * bins(k)``: ``h_m``
+the exact cost to the goal on the grid relaxed over headings only, nodes (mode, cell),
+translations in a mode and switches between modes at ``switch_cost`` (one Dijkstra run
+with a bucket queue, a few ms), ``bins`` the yaw bins left to turn. Each move lowers it by
+at most its cost, so it is consistent (hence admissible): A* settles each state once and
+stops at the first goal state it settles, with the optimum. Counting the switches keeps
+it tight where the modes' costs differ (crawling cheaper here, walking there): relaxed
+over modes too, such a map cost 166k expansions (120 ms) instead of 535.
+
+The reference (``implementation="reference"``)
+---------------------------------------------
 The lattice is built as a ``scipy.sparse`` CSR matrix with vectorised numpy (no Python
 loop over cells), and searched with ``scipy.sparse.csgraph.dijkstra`` (C code). A* is
 Dijkstra on reduced costs ``w'(u, v) = w(u, v) - h(u) + h(v)`` for a consistent potential
@@ -26,12 +41,12 @@ constant ``h(t) - h(s)``, so the shortest paths are the same, and a Dijkstra run
 ``limit=L`` settles exactly the states with ``g + h <= h(s) + L``, which is the set A*
 expands. ``L`` grows by a factor of 4 until a goal state is settled (then it is optimal:
 every goal state has ``h = 0``) or no edge leaves the settled set (then no path exists).
+Its heuristic (:func:`heuristic`) relaxes over modes as well as headings (``h_xy``). It
+takes 0.6-1.1 s on the 200 x 200 x 16 x 2 lattice (building 10 M edges), the fast path
+5-10 ms (BENCHMARKS.md); the tests prove both optimal against an independent loop-built
+lattice searched by ``scipy.sparse.csgraph.shortest_path``.
 
-The heuristic (:func:`heuristic`) is ``h = h_xy(i, j) + turn_cost * bins(k)``: ``h_xy`` the
-exact cost to the goal on the x-y grid relaxed over modes and headings (one small
-Dijkstra run), ``bins`` the yaw bins left to turn. Each move lowers it by at most its cost,
-so it is consistent (hence admissible), and it is much tighter than a straight-line bound
-on costly terrain; states it proves cut off from the goal (``h = inf``) are left out.
+States either heuristic proves cut off from the goal (``h = inf``) are left out.
 
 >>> import numpy as np
 >>> from planner_adapters.planning import CostModel, read_answer

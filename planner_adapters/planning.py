@@ -497,7 +497,7 @@ class Plan:
         :class:`CostModel`; inf when not solved. (A*'s lattice optimum between cell centres
         is ``stats["lattice_cost"]``; they are equal when start and goal are cell centres.)
     planner : str
-        ``"astar"`` or ``"ompl:<name>"``.
+        ``"astar"``, ``"ompl:<name>"`` or ``"dstar_lite"`` (:class:`planner_adapters.Replanner`).
     status : str
         ``"solved"``, ``"no_path"`` (the search proved there is none), ``"timeout"`` (none
         found within the time limit), ``"invalid_start"`` or ``"invalid_goal"`` (the pose
@@ -606,8 +606,9 @@ def plan(answer: Any, start: Sequence[float], goal: Sequence[float], planner: st
         ``planner_adapters.ompl_adapter.PLANNERS``): OMPL over SE2 x mode
         (:mod:`planner_adapters.ompl_adapter`; needs the ``ompl`` package).
     time_limit : float, optional
-        Budget [s], > 0: OMPL's solve time (default :data:`DEFAULT_TIME_LIMIT_S`); A* starts
-        no new search round past it (default no limit: A* always ends, the lattice is finite).
+        Budget [s], > 0: OMPL's solve time (default :data:`DEFAULT_TIME_LIMIT_S`); A* stops
+        with ``"timeout"`` past it (the fast search reads the clock every 16384 expansions,
+        the reference between rounds; default no limit: A* always ends, the lattice is finite).
     switch_cost, turn_cost, length_weight, cost_weight : float
         The :class:`CostModel` (``switch_cost=math.inf`` forbids mode switches).
     start_mode, goal_mode : str, optional
@@ -615,7 +616,8 @@ def plan(answer: Any, start: Sequence[float], goal: Sequence[float], planner: st
     modes : iterable of str, optional
         Modes to plan with; default all in the answer.
     options : mapping, optional
-        Planner options: A* ``{"max_nodes"}``; OMPL ``{"range_m", "motion_resolution",
+        Planner options: A* ``{"max_nodes", "implementation"}`` (``"fast"``, the default, or
+        ``"reference"``: :mod:`planner_adapters.astar`); OMPL ``{"range_m", "motion_resolution",
         "goal_bias", "rewire_factor", "simplify", "seed"}`` (see
         :func:`planner_adapters.ompl_adapter.build_setup` and ``OmplProblem.solve``).
 

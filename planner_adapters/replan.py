@@ -34,8 +34,12 @@ The next plan starts afresh (``MapChange.reused`` is False, with the reason) whe
 frame, resolution, shape, yaw bins or modes change, when the origin moves by a fraction
 of a cell or by the whole window, when the goal's cell leaves the grid (plans then fail
 with ``"invalid_goal"`` until it is back) or the set of modes feasible on the goal
-changes, and when more than ``refresh_fraction`` of the cells changed (a fresh search is
-then cheaper than the repair).
+changes, and when more than ``refresh_fraction`` of the cells changed or neighbour a
+change (a fresh search is then cheaper than the repair). After such a large change the
+next plan is a plain A* (:func:`planner_adapters.plan`, ``stats["search"] == "astar"``),
+cheaper than building D* Lite's search, and no search is kept; the first update after it
+that changes less builds one again (``"dstar_lite fresh"``), which the next repairs. So a
+map that changes everywhere on every update costs about what ``plan`` costs.
 
 Examples
 --------
@@ -75,7 +79,7 @@ from numpy.typing import NDArray
 from sre.errors import InvalidInputError, InvalidParameterError
 
 from . import _dstar_kernels as _dstar
-from .astar import MAX_NODES, _finite_cost, lattice_plan, relaxed_heuristic
+from .astar import MAX_NODES, _finite_cost, lattice_plan, relaxed_heuristic, solve
 from .planning import (DEFAULT_COST_WEIGHT, DEFAULT_LENGTH_WEIGHT, DEFAULT_SWITCH_COST, DEFAULT_TURN_COST, CostModel,
                        Plan, PlanningGrid, _pose, _problem, read_answer)
 
@@ -177,6 +181,7 @@ class Replanner:
                                     f"x in [{x0:.3f}, {x1:.3f}), y in [{y0:.3f}, {y1:.3f})", field="goal")
         self._adopt(grid)
         self._fresh_reason = "first plan"
+        self._build = True           # whether a plan without a search to repair builds one (else runs A*)
         self._touched = 0
 
     # ------------------------------------------------------------------ public API
@@ -199,7 +204,8 @@ class Replanner:
         Returns
         -------
         Plan
-            As :func:`planner_adapters.plan` (``planner="dstar_lite"``); ``stats``: ``reused``
+            As :func:`planner_adapters.plan` (``planner="dstar_lite"``); ``stats``: ``search``
+            (``"dstar_lite repair"``, ``"dstar_lite fresh"`` or ``"astar"``), ``reused``
             (whether the previous search was repaired), ``fresh_reason``, ``pops`` (queue pops
             of this search), ``touched`` (states requeued by the updates since the last plan),
             ``heuristic_s``, ``search_s``, ``queue`` (states left queued), ``lattice_cost``.
@@ -221,6 +227,13 @@ class Replanner:
         problem, status = _problem(grid, start, self.goal, model, start_mode, self.goal_mode, None)
         if status is not None:
             return Plan.failed(PLANNER_NAME, status, grid.frame, time.perf_counter() - t0, stats)
+        if not reused and not self._build:          # after a large change: A*, no search kept
+            p = solve(problem, PLANNER_NAME, None, {})
+            stats.update(p.stats, search="astar")
+            self._touched = 0
+            return Plan(p.solved, p.waypoints, p.modes, p.cost, PLANNER_NAME, p.status, p.frame,
+                        time.perf_counter() - t0, stats)
+        stats["search"] = "dstar_lite repair" if reused else "dstar_lite fresh"
         if not reused:
             self._reset()
         (si,), (sj,) = grid.cells([problem.start[:2]])
@@ -276,8 +289,9 @@ class Replanner:
         new = read_answer(answer, old.modes)
         shift = (0, 0)
 
-        def fresh(reason: str, changed: int = 0) -> MapChange:
+        def fresh(reason: str, changed: int = 0, build: bool = True) -> MapChange:
             self._fresh_reason = self._fresh_reason or reason
+            self._build = build
             self._adopt(new)
             return MapChange(False, self._fresh_reason, shift, changed, 0, time.perf_counter() - t0)
 
@@ -288,8 +302,6 @@ class Replanner:
         if abs(fy - round(fy)) > _ORIGIN_TOL_CELLS or abs(fx - round(fx)) > _ORIGIN_TOL_CELLS:
             return fresh(f"the origin moved by a fraction of a cell ({fy:.3f}, {fx:.3f} cells)")
         shift = (int(round(fy)), int(round(fx)))
-        if self._fresh_reason:                      # no search to repair yet
-            return fresh(self._fresh_reason)
         R, C = old.shape
         if abs(shift[0]) >= R or abs(shift[1]) >= C:
             return fresh(f"the origin moved by the whole window ({shift[0]}, {shift[1]} cells)")
@@ -315,9 +327,12 @@ class Replanner:
         elif shift[1] < 0:
             touched[:, -1] = True
         cells = np.flatnonzero(touched)
-        if cells.size > self.refresh_fraction * R * C:
+        large = cells.size > self.refresh_fraction * R * C
+        if self._fresh_reason:                      # no search to repair: build one after a small change
+            return fresh(self._fresh_reason, n_changed, build=not large)
+        if large:
             return fresh(f"{cells.size / (R * C):.0%} of the cells changed or neighbour a change "
-                         f"(> refresh_fraction {self.refresh_fraction:g})", n_changed)
+                         f"(> refresh_fraction {self.refresh_fraction:g})", n_changed, build=False)
         if shift != (0, 0):
             self._shift_search(shift)
         self._adopt(new, F_new, cost_new)

@@ -6,7 +6,9 @@ measured back to back in the same run, each figure a median over its repeats:
 1. **One-shot plan** on 200 x 200 cells at 0.1 m, 16 yaw bins, 2 modes (1.28 M states;
    ``tests.planner_adapters.test_astar.terrain_layers``): ``plan(..., options={"implementation":
    "reference"})`` (the csgraph A*, the code before) against the default numba A*, over
-   seeded start/goal pairs 10-25 m apart. Same optimum checked on every pair.
+   seeded start/goal pairs 10-25 m apart, on two maps: ``same_costs`` (walk and crawl
+   cost alike) and ``mode_costs`` (the crawl cost an independent field). Same optimum
+   checked on every pair.
 2. **Replanning** (:class:`planner_adapters.Replanner`), three scenes of 20 map updates each;
    per update: the robot walks 0.5 m along its last plan, the map changes, then
    ``update(new map)`` + ``plan(new start)`` is timed against a fresh numba A*
@@ -17,9 +19,14 @@ measured back to back in the same run, each figure a median over its repeats:
    - ``rolling``: a 200 x 200 window of a 40 x 40 m world, re-centred on the robot (the
      origin moves by whole cells), with the same local changes;
    - ``jitter`` (a fused map's noise): every cell within 3 m of the robot gets a new cost
-     (+-0.02), with the same local changes.
+     (+-0.02), with the same local changes;
+   - ``modes``: the crawl cost an independent field and switching free (``switch_cost=0``),
+     so the heuristic relaxes over modes and a fresh search expands ~10-20k states; the
+     same local changes.
 
-Timings in ms. Not part of ``make test`` (pytest does not collect ``tests/bench``).
+Timings in ms: wall clock (the targets' figure) and, beside it, the process's CPU time,
+which other processes on a shared machine do not inflate (``cpu/wall`` well below 1 means
+the run waited for a core). Not part of ``make test`` (pytest does not collect ``tests/bench``).
 """
 
 from __future__ import annotations
@@ -43,10 +50,16 @@ WINDOW = 200
 STEP_M = 0.5
 
 
+_CPU_MS: list[float] = []      # process CPU time of the last _ms call [ms] (unaffected by other processes' load)
+
+
 def _ms(fn: Callable[[], Any]) -> tuple[float, Any]:
-    t0 = time.perf_counter()
+    """Wall time of ``fn()`` [ms] and its result; its CPU time goes to ``_CPU_MS[-1]``."""
+    c0, t0 = time.process_time(), time.perf_counter()
     out = fn()
-    return (time.perf_counter() - t0) * 1e3, out
+    wall = (time.perf_counter() - t0) * 1e3
+    _CPU_MS.append((time.process_time() - c0) * 1e3)
+    return wall, out
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -72,32 +85,50 @@ def _pairs(ans: dict, n: int, rng: np.random.Generator) -> list[tuple[tuple[floa
     return out
 
 
+def _crawl_cost(rows: int, seed: int) -> np.ndarray:
+    """A smooth cost field in [0, 0.9] independent of the walking one (the modes' costs differ)."""
+    from scipy.ndimage import gaussian_filter
+    c = gaussian_filter(np.random.default_rng(1000 + seed).random((rows, rows)), 3)
+    return 0.9 * (c - c.min()) / (c.max() - c.min())
+
+
 def one_shot(quick: bool) -> dict[str, Any]:
+    """Reference against fast A* on two maps: the modes' costs equal, and the crawl cost independent."""
     feasible, cost = terrain_layers(WINDOW, WINDOW, seed=0)
-    ans = answer(feasible, cost, resolution=RES_M, modes=["walk", "crawl"])
-    plan(ans, (2.05, 2.05, 0.0), (3.05, 2.05, 0.0))                       # compile / load the kernels
-    rng = np.random.default_rng(1)
-    rows: dict[str, list[float]] = {"reference": [], "fast": []}
-    worst = 0.0
-    for start, goal in _pairs(ans, 3 if quick else 6, rng):
-        costs = {}
-        for _ in range(1 if quick else 2):
-            for impl in ("reference", "fast"):
-                ms, p = _ms(lambda: plan(ans, start, goal, options={"implementation": impl}))
-                rows[impl].append(ms)
-                costs[impl] = p.cost
-        worst = max(worst, abs(costs["fast"] - costs["reference"]) / max(1.0, costs["reference"]))
-    out = {k: _stats(v) for k, v in rows.items()}
-    out["speedup"] = out["reference"]["median"] / out["fast"]["median"]
-    out["max_rel_cost_diff"] = worst
+    out: dict[str, Any] = {}
+    for name, crawl in (("same_costs", cost["crawl"]), ("mode_costs", _crawl_cost(WINDOW, 0))):
+        ans = answer(feasible, {"walk": cost["walk"], "crawl": crawl}, resolution=RES_M, modes=["walk", "crawl"])
+        plan(ans, (2.05, 2.05, 0.0), (3.05, 2.05, 0.0))                   # compile / load the kernels
+        rng = np.random.default_rng(1)
+        rows: dict[str, list[float]] = {"reference": [], "fast": [], "cpu reference": [], "cpu fast": []}
+        settled: list[int] = []
+        worst = 0.0
+        for start, goal in _pairs(ans, 3 if quick else 6, rng):
+            costs = {}
+            for _ in range(1 if quick else 2):
+                for impl in ("reference", "fast"):
+                    ms, p = _ms(lambda: plan(ans, start, goal, options={"implementation": impl}))
+                    rows[impl].append(ms)
+                    rows[f"cpu {impl}"].append(_CPU_MS[-1])
+                    costs[impl] = p.stats.get("lattice_cost", math.inf)
+                    if impl == "fast":
+                        settled.append(p.stats["settled"])
+            worst = max(worst, abs(costs["fast"] - costs["reference"]) / max(1.0, costs["reference"]))
+        r = {k: _stats(v) for k, v in rows.items()}
+        r["speedup"] = r["reference"]["median"] / r["fast"]["median"]
+        r["max_rel_cost_diff"] = worst
+        r["fast_settled_median"] = float(np.median(settled))
+        out[name] = r
     return out
 
 
 class _World:
     """A 40 x 40 m world (or the 20 x 20 m window alone) and its changes over time."""
 
-    def __init__(self, rows: int, seed: int) -> None:
+    def __init__(self, rows: int, seed: int, mode_costs: bool = False) -> None:
         self.feasible, self.cost = terrain_layers(rows, rows, seed=seed, clear=((10, 40), (rows - 40, rows - 10)))
+        if mode_costs:
+            self.cost["crawl"] = _crawl_cost(rows, seed)
         self.base = {m: f.copy() for m, f in self.feasible.items()}
         self.post: tuple[int, int, int] | None = None
 
@@ -131,7 +162,8 @@ def _free_near(world: _World, x: float, y: float) -> tuple[float, float, float]:
 def replanning(scene: str, steps: int, seed: int) -> dict[str, Any]:
     rng = np.random.default_rng(seed)
     rolling = scene == "rolling"
-    world = _World(400 if rolling else WINDOW, seed)
+    world = _World(400 if rolling else WINDOW, seed, mode_costs=scene == "modes")
+    kw = {"switch_cost": 0.0} if scene == "modes" else {}
     rows = world.feasible["walk"].shape[1]
     start_w = (2.05, 2.05, 0.0)
     goal_w = ((rows - 25) * RES_M + 0.05, (rows - 25) * RES_M + 0.05, 0.0)
@@ -148,10 +180,11 @@ def replanning(scene: str, steps: int, seed: int) -> dict[str, Any]:
         goal_w = _free_near(world, start_w[0] + 9.0, start_w[1] + 4.0)
     i0, j0 = window_at(*start_w[:2])
     ans = world.answer(i0, j0)
-    rp = Replanner(ans, goal_w)
+    rp = Replanner(ans, goal_w, **kw)
     first_ms, p = _ms(lambda: rp.plan(start_w))
-    fresh_first_ms, q = _ms(lambda: plan(ans, start_w, goal_w))
-    times: dict[str, list[float]] = {"update": [], "plan": [], "update+plan": [], "fresh": []}
+    fresh_first_ms, q = _ms(lambda: plan(ans, start_w, goal_w, **kw))
+    times: dict[str, list[float]] = {"update": [], "plan": [], "update+plan": [], "fresh": [], "cpu update+plan": [],
+                                     "cpu fresh": []}
     pops, touched, reused, worst = [], [], 0, 0.0
     start = start_w
     for step in range(steps):
@@ -184,7 +217,9 @@ def replanning(scene: str, steps: int, seed: int) -> dict[str, Any]:
         ans = world.answer(i0, j0)
         t_up, change = _ms(lambda: rp.update(ans))
         t_plan, p = _ms(lambda: rp.plan(start))
-        t_fresh, q = _ms(lambda: plan(ans, start, goal_w))
+        times["cpu update+plan"].append(_CPU_MS[-2] + _CPU_MS[-1])
+        t_fresh, q = _ms(lambda: plan(ans, start, goal_w, **kw))
+        times["cpu fresh"].append(_CPU_MS[-1])
         times["update"].append(t_up)
         times["plan"].append(t_plan)
         times["update+plan"].append(t_up + t_plan)
@@ -214,13 +249,17 @@ def main(argv: list[str] | None = None) -> int:
                                           "load_avg": list(Path("/proc/loadavg").read_text().split()[:3])
                                           if Path("/proc/loadavg").exists() else None}}
     result["one_shot"] = one_shot(opts.quick)
-    result["replan"] = {scene: replanning(scene, steps, seed) for seed, scene in enumerate(("local", "rolling", "jitter"))}
+    result["replan"] = {scene: replanning(scene, steps, seed)
+                        for seed, scene in enumerate(("local", "rolling", "jitter", "modes"))}
     result["wall_s"] = time.perf_counter() - t0
-    o = result["one_shot"]
-    print(f"one-shot A*, 200 x 200 x 16 x 2 (1.28 M states), {o['fast']['n']} plans each, ms:")
-    print(f"  reference (csgraph, before)  median {o['reference']['median']:8.1f}  p90 {o['reference']['p90']:8.1f}")
-    print(f"  fast (numba, now)            median {o['fast']['median']:8.1f}  p90 {o['fast']['p90']:8.1f}"
-          f"   speed-up {o['speedup']:.0f}x, max cost difference {o['max_rel_cost_diff']:.1e} (relative)")
+    for name, o in result["one_shot"].items():
+        print(f"one-shot A*, 200 x 200 x 16 x 2 (1.28 M states), {name}, {o['fast']['n']} plans each, ms:")
+        print(f"  reference (csgraph, before)  median {o['reference']['median']:8.1f}  p90 {o['reference']['p90']:8.1f}"
+              f"  CPU {o['cpu reference']['median']:8.1f}")
+        print(f"  fast (numba, now)            median {o['fast']['median']:8.1f}  p90 {o['fast']['p90']:8.1f}"
+              f"  CPU {o['cpu fast']['median']:8.1f}"
+              f"   speed-up {o['speedup']:.0f}x, settled {o['fast_settled_median']:.0f},"
+              f" max cost difference {o['max_rel_cost_diff']:.1e} (relative)")
     print("replanning (Replanner.update + plan) against a fresh fast A* on the same map, ms:")
     for scene, r in result["replan"].items():
         if "update+plan" not in r:
@@ -229,7 +268,8 @@ def main(argv: list[str] | None = None) -> int:
         u, f = r["update+plan"], r["fresh"]
         print(f"  {scene:8s} update+plan median {u['median']:6.1f} p90 {u['p90']:6.1f} max {u['max']:6.1f}"
               f"  (update {r['update']['median']:.1f}, plan {r['plan']['median']:.1f})"
-              f" | fresh A* median {f['median']:6.1f} | {r['reused']}/{r['updates']} reused,"
+              f" | fresh A* median {f['median']:6.1f} | CPU {r['cpu update+plan']['median']:.1f} vs"
+              f" {r['cpu fresh']['median']:.1f} | {r['reused']}/{r['updates']} reused,"
               f" pops {r['pops_median']:.0f}, touched {r['touched_median']:.0f}, first plan {r['first_plan_ms']:.1f}"
               f" (A* {r['fresh_first_ms']:.1f}), max cost difference {r['max_rel_cost_diff']:.1e}")
     print(f"wall {result['wall_s']:.0f} s; load average at start {result['machine']['load_avg']}")

@@ -251,14 +251,23 @@ def test_a_roll_by_the_whole_window_starts_afresh():
     assert rp.plan((5.25, 0.25, 0.0)).status == "invalid_goal"        # the goal is behind
 
 
-def test_many_changes_start_afresh_past_refresh_fraction():
+def test_a_large_change_runs_a_star_then_a_small_one_rebuilds_the_search():
+    """Past refresh_fraction the next plan is a plain A* (no search kept); the next small change
+    builds D* Lite's search afresh, and the one after is repaired. Every plan is the optimum."""
     m, goal = small()
-    rp = Replanner(m.answer(), goal, refresh_fraction=0.2)
-    rp.plan(m.pose(1, 1, 0))
-    for mode in MODES:
-        m.cost[mode][:, :6] = 0.3
-    report = rp.update(m.answer())
-    assert not report.reused and "> refresh_fraction 0.2" in report.reason
+    rp = Replanner(m.answer(), goal, refresh_fraction=0.5)
+    start = m.pose(1, 1, 0)
+    assert rp.plan(start).stats["search"] == "dstar_lite fresh"
+    searches = []
+    for cols in (slice(0, 7), slice(0, 7), slice(9, 10), slice(9, 10)):   # 80 %, 80 %, 20 %, 20 % of the cells
+        for mode in MODES:
+            m.cost[mode][:, cols] = m.rng.uniform(0.0, 0.9)
+        report = rp.update(m.answer())
+        p = rp.plan(start)
+        q = plan(m.answer(), start, goal)
+        assert p.status == q.status and (not p.solved or p.cost == pytest.approx(q.cost, rel=1e-9))
+        searches.append((report.reused, p.stats["search"]))
+    assert searches == [(False, "astar"), (False, "astar"), (False, "dstar_lite fresh"), (True, "dstar_lite repair")]
     assert DEFAULT_REFRESH_FRACTION == 0.02
 
 
