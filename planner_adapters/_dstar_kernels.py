@@ -15,9 +15,9 @@ start moves between searches, so instead of D* Lite's ``k_m`` the caller recompu
 and every queued key (:func:`rekey`) before each search; ``g`` and ``rhs`` do not depend
 on ``h``, so the invariants hold and the search resumes where the last one stopped.
 
-The queue is an indexed binary heap: ``hk1``, ``hk2`` (keys), ``hv`` (nodes), ``pos[u]``
-(index of ``u`` in the heap or -1), ``hn[0]`` (its size). Kernels that may add entries
-return the heap arrays (grown when full).
+The queue is the indexed binary heap of :mod:`planner_adapters._heap` (``hk1``, ``hk2``,
+``hv``, ``pos``, ``hn``). Kernels that may add entries return the heap arrays (grown when
+full).
 
 Search constants travel as ``wts = (length_weight, cost_weight, resolution, turn_cost,
 switch_cost)`` and ``at = (start_k, start_i, start_j, goal_k, goal_i, goal_j)``, with the
@@ -29,92 +29,10 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ._lattice_kernels import MAX_MOVES_FIXED, _less, bins_apart, grow, moves
+from ._heap import grow, heap_remove, heap_set, heapify, less
+from ._lattice_kernels import MAX_MOVES_FIXED, bins_apart, moves
 
 _KEY_RTOL = 1e-10  # the search goes on while the top key is within this of the start's value
-
-
-# --------------------------------------------------------------------------- the indexed heap
-
-@numba.njit(cache=True, nogil=True)
-def _up(hk1, hk2, hv, pos, p):
-    k1, k2, v = hk1[p], hk2[p], hv[p]
-    while p > 0:
-        q = (p - 1) >> 1
-        if _less(k1, k2, hk1[q], hk2[q]):
-            hk1[p] = hk1[q]
-            hk2[p] = hk2[q]
-            hv[p] = hv[q]
-            pos[hv[p]] = p
-            p = q
-        else:
-            break
-    hk1[p] = k1
-    hk2[p] = k2
-    hv[p] = v
-    pos[v] = p
-
-
-@numba.njit(cache=True, nogil=True)
-def _down(hk1, hk2, hv, pos, p, n):
-    k1, k2, v = hk1[p], hk2[p], hv[p]
-    while True:
-        c = 2 * p + 1
-        if c >= n:
-            break
-        if c + 1 < n and _less(hk1[c + 1], hk2[c + 1], hk1[c], hk2[c]):
-            c += 1
-        if _less(hk1[c], hk2[c], k1, k2):
-            hk1[p] = hk1[c]
-            hk2[p] = hk2[c]
-            hv[p] = hv[c]
-            pos[hv[p]] = p
-            p = c
-        else:
-            break
-    hk1[p] = k1
-    hk2[p] = k2
-    hv[p] = v
-    pos[v] = p
-
-
-@numba.njit(cache=True, nogil=True)
-def _heap_set(hk1, hk2, hv, pos, hn, u, k1, k2):
-    """Insert `u` with key (k1, k2), or move it to that key (capacity must allow)."""
-    p = pos[u]
-    if p < 0:
-        p = hn[0]
-        hn[0] = p + 1
-        hk1[p] = k1
-        hk2[p] = k2
-        hv[p] = u
-        _up(hk1, hk2, hv, pos, p)
-        return
-    lower = _less(k1, k2, hk1[p], hk2[p])
-    hk1[p] = k1
-    hk2[p] = k2
-    if lower:
-        _up(hk1, hk2, hv, pos, p)
-    else:
-        _down(hk1, hk2, hv, pos, p, hn[0])
-
-
-@numba.njit(cache=True, nogil=True)
-def _heap_remove(hk1, hk2, hv, pos, hn, u):
-    p = pos[u]
-    pos[u] = -1
-    n = hn[0] - 1
-    hn[0] = n
-    if p == n:
-        return
-    hk1[p] = hk1[n]
-    hk2[p] = hk2[n]
-    hv[p] = hv[n]
-    pos[hv[p]] = p
-    if p > 0 and _less(hk1[p], hk2[p], hk1[(p - 1) >> 1], hk2[(p - 1) >> 1]):
-        _up(hk1, hk2, hv, pos, p)
-    else:
-        _down(hk1, hk2, hv, pos, p, n)
 
 
 # --------------------------------------------------------------------------- D* Lite's pieces
@@ -162,9 +80,9 @@ def _key(u, hxy, wts, at, g, rhs, K, R, C, N):
 def _update_vertex(u, hxy, wts, at, g, rhs, hk1, hk2, hv, pos, hn, K, R, C, N):
     if g[u] != rhs[u]:
         k1, k2 = _key(u, hxy, wts, at, g, rhs, K, R, C, N)
-        _heap_set(hk1, hk2, hv, pos, hn, u, k1, k2)
+        heap_set(hk1, hk2, hv, pos, hn, u, k1, k2)
     elif pos[u] >= 0:
-        _heap_remove(hk1, hk2, hv, pos, hn, u)
+        heap_remove(hk1, hk2, hv, pos, hn, u)
 
 
 # --------------------------------------------------------------------------- kernels
@@ -253,8 +171,7 @@ def rekey(F, hxy, wts, at, g, rhs, pos, hk1, hk2, hv, hn):
         k1, k2 = _key(hv[p], hxy, wts, at, g, rhs, K, R, C, N)
         hk1[p] = k1
         hk2[p] = k2
-    for p in range(n // 2 - 1, -1, -1):
-        _down(hk1, hk2, hv, pos, p, n)
+    heapify(hk1, hk2, hv, pos, n)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -291,12 +208,12 @@ def compute(F, cost, hxy, wts, at, start_modes, goal_modes, g, rhs, pos, hk1, hk
         u = hv[0]
         pops += 1
         n1, n2 = _key(u, hxy, wts, at, g, rhs, K, R, C, N)
-        if _less(t1, t2, n1, n2):
-            _heap_set(hk1, hk2, hv, pos, hn, u, n1, n2)
+        if less(t1, t2, n1, n2):
+            heap_set(hk1, hk2, hv, pos, hn, u, n1, n2)
             continue
         if g[u] > rhs[u]:                                   # overconsistent: settle
             g[u] = rhs[u]
-            _heap_remove(hk1, hk2, hv, pos, hn, u)
+            heap_remove(hk1, hk2, hv, pos, hn, u)
             if u == V:
                 continue
             gu = g[u]

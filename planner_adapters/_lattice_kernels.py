@@ -16,6 +16,8 @@ import time
 import numba
 import numpy as np
 
+from ._heap import grow, heap_remove, heap_set
+
 _DI = (0, 1, 0, -1, 1, 1, -1, -1)
 _DJ = (1, 0, -1, 0, 1, -1, 1, -1)
 _SQRT2 = math.sqrt(2.0)
@@ -89,70 +91,16 @@ def bins_apart(k, k0, K):
     return min(d, K - d)
 
 
-# --------------------------------------------------------------------------- a binary min-heap
-
-@numba.njit(cache=True, nogil=True)
-def _less(k1, t1, k2, t2):
-    return k1 < k2 or (k1 == k2 and t1 < t2)
-
-
-@numba.njit(cache=True, nogil=True)
-def heap_push(hk, ht, hv, n, key, tie, val):
-    """Push (key, tie, val) on the heap of the first `n` entries (capacity must allow); return n + 1."""
-    p = n
-    while p > 0:
-        up = (p - 1) >> 1
-        if _less(key, tie, hk[up], ht[up]):
-            hk[p] = hk[up]
-            ht[p] = ht[up]
-            hv[p] = hv[up]
-            p = up
-        else:
-            break
-    hk[p] = key
-    ht[p] = tie
-    hv[p] = val
-    return n + 1
-
-
-@numba.njit(cache=True, nogil=True)
-def heap_pop(hk, ht, hv, n):
-    """Drop the top of the heap of the first `n` entries (read it first); return n - 1."""
-    n -= 1
-    if n == 0:
-        return 0
-    key, tie, val = hk[n], ht[n], hv[n]
-    p = 0
-    while True:
-        c = 2 * p + 1
-        if c >= n:
-            break
-        if c + 1 < n and _less(hk[c + 1], ht[c + 1], hk[c], ht[c]):
-            c += 1
-        if _less(hk[c], ht[c], key, tie):
-            hk[p] = hk[c]
-            ht[p] = ht[c]
-            hv[p] = hv[c]
-            p = c
-        else:
-            break
-    hk[p] = key
-    ht[p] = tie
-    hv[p] = val
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def grow(a, need):
-    """`a`, or a copy at least twice as long when it is shorter than `need`."""
-    if a.shape[0] >= need:
-        return a
-    b = np.empty(max(need, 2 * a.shape[0]), a.dtype)
-    b[:a.shape[0]] = a
-    return b
-
-
 # --------------------------------------------------------------------------- the relaxed grid
+
+@numba.njit(cache=True, nogil=True)
+def _bucket_push(node, link, head, used, v, bucket):
+    """Prepend node `v` to the list of `bucket` (entry `used` of the pool); return the pool's new size."""
+    node[used] = v
+    link[used] = head[bucket]
+    head[bucket] = used
+    return used + 1
+
 
 @numba.njit(cache=True, nogil=True)
 def relaxed_costs(open_m, cheapest, lw, cw, r, switch_cost, sources):
@@ -198,10 +146,7 @@ def relaxed_costs(open_m, cheapest, lw, cw, r, switch_cost, sources):
     for s in sources:
         if op[s] and dist[s] > 0.0:
             dist[s] = 0.0
-            node[used] = s
-            link[used] = head[0]
-            head[0] = used
-            used += 1
+            used = _bucket_push(node, link, head, used, s, 0)
     pending, b = used, 0
     while pending > 0:
         slot = b % nbuckets
@@ -238,11 +183,7 @@ def relaxed_costs(open_m, cheapest, lw, cw, r, switch_cost, sources):
                     nd = d0 + (w_side + c_side * (cu + ch[v]))
                 if nd < dist[v]:
                     dist[v] = nd
-                    bk = max(int(nd * per_bucket), b + 1) % nbuckets
-                    node[used] = v
-                    link[used] = head[bk]
-                    head[bk] = used
-                    used += 1
+                    used = _bucket_push(node, link, head, used, v, max(int(nd * per_bucket), b + 1) % nbuckets)
                     pending += 1
             if switch_cost < np.inf:
                 nd = d0 + switch_cost
@@ -250,11 +191,7 @@ def relaxed_costs(open_m, cheapest, lw, cw, r, switch_cost, sources):
                     v = mm * plane + rest
                     if mm != m and avail[v] and nd < dist[v]:
                         dist[v] = nd
-                        bk = max(int(nd * per_bucket), b + 1) % nbuckets
-                        node[used] = v
-                        link[used] = head[bk]
-                        head[bk] = used
-                        used += 1
+                        used = _bucket_push(node, link, head, used, v, max(int(nd * per_bucket), b + 1) % nbuckets)
                         pending += 1
         b += 1
     return dist.reshape(M, R, C)
@@ -283,16 +220,16 @@ def astar(F, cost, hmrc, goal_k, goal_i, goal_j, goal_modes, sources, lw, cw, r,
     """
     M, K, R, C = F.shape
     N = M * K * R * C
-    state = np.zeros(N, np.uint8)       # 0 unseen, 1 open, 2 closed: g and pred are read only where seen
+    state = np.zeros(N, np.uint8)       # 0 unseen, 1 queued, 2 settled: g, pred and pos are read only where seen
     g = np.empty(N)
     pred = np.empty(N, np.int64)
-    cap = 4096
-    hk = np.empty(cap)
-    ht = np.empty(cap)
-    hv = np.empty(cap, np.int64)
+    pos = np.empty(N, np.int32)
+    hk1 = np.empty(4096)
+    hk2 = np.empty(4096)
+    hv = np.empty(4096, np.int64)
+    hn = np.zeros(1, np.int64)
     nb = np.empty(MAX_MOVES_FIXED + M, np.int64)
     w = np.empty(MAX_MOVES_FIXED + M)
-    n = 0
     for s in sources:
         i = (s // C) % R
         j = s % C
@@ -302,18 +239,20 @@ def astar(F, cost, hmrc, goal_k, goal_i, goal_j, goal_modes, sources, lw, cw, r,
             state[s] = 1
             g[s] = 0.0
             pred[s] = -1
-            n = heap_push(hk, ht, hv, n, h, -0.0, s)
+            pos[s] = -1
+            hk1 = grow(hk1, hn[0] + 1)
+            hk2 = grow(hk2, hn[0] + 1)
+            hv = grow(hv, hn[0] + 1)
+            heap_set(hk1, hk2, hv, pos, hn, s, h, -0.0)
     settled = 0
-    while n > 0:
+    while hn[0] > 0:
         u = hv[0]
-        n = heap_pop(hk, ht, hv, n)
-        if state[u] == 2:
-            continue
         if (settled & _CLOCK_EVERY) == 0:
             with numba.objmode(now="float64"):
                 now = time.perf_counter()
             if now > deadline:
                 return TIMEOUT, np.empty(0, np.int64), settled
+        heap_remove(hk1, hk2, hv, pos, hn, u)
         state[u] = 2
         settled += 1
         j = u % C
@@ -332,10 +271,11 @@ def astar(F, cost, hmrc, goal_k, goal_i, goal_j, goal_modes, sources, lw, cw, r,
                 v = pred[v]
             return SOLVED, path, settled
         cnt = moves(u, F, cost, lw, cw, r, turn_cost, switch_cost, nb, w)
-        if n + cnt > hk.shape[0]:
-            hk = grow(hk, n + cnt)
-            ht = grow(ht, n + cnt)
-            hv = grow(hv, n + cnt)
+        need = hn[0] + cnt
+        if need > hk1.shape[0]:
+            hk1 = grow(hk1, need)
+            hk2 = grow(hk2, need)
+            hv = grow(hv, need)
         gu = g[u]
         for e in range(cnt):
             v = nb[e]
@@ -347,10 +287,12 @@ def astar(F, cost, hmrc, goal_k, goal_i, goal_j, goal_modes, sources, lw, cw, r,
                 vk = (v // (R * C)) % K
                 h = hmrc[v // (K * R * C), vi, vj] + turn_cost * bins_apart(vk, goal_k, K)
                 if h < np.inf:
-                    state[v] = 1
+                    if sv == 0:
+                        state[v] = 1
+                        pos[v] = -1
                     g[v] = gv
                     pred[v] = u
-                    n = heap_push(hk, ht, hv, n, gv + h, -gv, v)
+                    heap_set(hk1, hk2, hv, pos, hn, v, gv + h, -gv)
     return NO_PATH, np.empty(0, np.int64), settled
 
 
