@@ -25,7 +25,8 @@ from .exports import (NAV2_FREE_SPACE, NAV2_INSCRIBED, NAV2_LETHAL, NAV2_MAX_NON
                       to_nav2_costmap, to_occupancy_grid, to_occupancy_grid_msg)
 
 __all__ = [
-    "plan", "Plan", "CostModel", "PlanningGrid", "read_answer", "path_cost", "path_is_feasible", "Replanner", "MapChange",
+    "plan", "Plan", "CostModel", "PlanningGrid", "read_answer", "path_cost", "path_is_feasible",
+    "Replanner", "MapChange",
     "NAV2_FREE_SPACE", "NAV2_MAX_NON_OBSTACLE", "NAV2_INSCRIBED", "NAV2_LETHAL", "NAV2_NO_INFORMATION",
     "OCCUPANCY_UNKNOWN", "NAV2_TO_OCCUPANCY", "to_nav2_costmap", "nav2_to_cost", "to_occupancy_grid",
     "to_occupancy_grid_msg", "to_grid_map_msg", "from_grid_map_msg", "render_layer_png", "render_layers",

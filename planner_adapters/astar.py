@@ -385,9 +385,10 @@ def solve(problem: _Problem, kind: str, time_limit: float | None, options: Mappi
         t2 = time.perf_counter()
         goal_modes = np.zeros(M, dtype=bool)
         goal_modes[list(problem.goal_modes)] = True
-        code, path, settled = _kernels.astar(np.ascontiguousarray(grid.feasible), _finite_cost(grid), hmrc, gk, int(gi), int(gj), goal_modes,
-                                             sources, model.length_weight, model.cost_weight, grid.resolution,
-                                             model.turn_cost, model.switch_cost, deadline)
+        code, path, settled = _kernels.astar(np.ascontiguousarray(grid.feasible), _finite_cost(grid), hmrc, gk,
+                                             int(gi), int(gj), goal_modes, sources, model.length_weight,
+                                             model.cost_weight, grid.resolution, model.turn_cost, model.switch_cost,
+                                             deadline)
         stats.update(search_s=time.perf_counter() - t2, settled=int(settled))
         nodes, status = (path if code == _kernels.SOLVED else None), _STATUS[code]
     if nodes is None:

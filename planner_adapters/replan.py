@@ -12,15 +12,17 @@ How
 ---
 D* Lite (Koenig & Likhachev, "D* Lite", AAAI 2002) searches backwards from the goal, so
 its values (the cost from each state to the goal) stay valid when the robot moves; the
-start only shapes the heuristic, which is the exact cost from the start on the x-y grid
-relaxed over modes and headings (as A*'s, :func:`planner_adapters.astar.heuristic`),
-recomputed for each plan (a few ms) together with the queued keys, in place of D* Lite's
-``k_m``. A map update compares the new ``feasible/<m>`` and ``cost/<m>`` with the old:
-every state on a changed cell or next to one (a diagonal move depends on the two cells it
-passes between) has its one-step look-ahead recomputed and is requeued. D* Lite needs
-moves of positive cost, so a free turn or switch (``turn_cost`` or ``switch_cost`` 0) costs
-the search a few ulps of the largest cost (``Plan.cost`` is still the model's cost of the
-path, within about 1e-10 of the optimum per free move on it).
+start only shapes the heuristic, which is A*'s (:func:`planner_adapters.astar.relaxed_heuristic`,
+the exact cost on the grid relaxed over headings) taken from the start, recomputed for
+each plan (a few ms) together with the queued keys, in place of D* Lite's ``k_m``. A
+start that several modes can stand on is one virtual state joined to each at cost 0. A
+map update compares the new ``feasible/<m>`` and ``cost/<m>`` with the old (one numba
+pass): every state on a changed cell or next to one (a diagonal move depends on the two
+cells it passes between) has its one-step look-ahead recomputed and is requeued. D* Lite
+needs moves of positive cost, so a free turn or switch (``turn_cost`` or ``switch_cost``
+0) costs the search a few ulps of the largest cost (``Plan.cost`` is still the model's
+cost of the path, within about 1e-10 of the optimum per free move on it). The kernels
+are in :mod:`planner_adapters._dstar_kernels`.
 
 When the window rolls
 ---------------------
@@ -28,18 +30,24 @@ A terrain map that follows the robot moves its origin by whole cells. The update
 re-anchors the search: new cell ``(i, j)`` is old cell ``(i + di, j + dj)``; the values
 move with their cells, cells that left the window are dropped, cells that entered it are
 new (unknown to the search), and the cells on the border that the old window extended
-beyond are requeued (their moves out of the window are gone). The goal is a fixed pose in the grid's frame.
+beyond are requeued (their moves out of the window are gone). The goal is a fixed pose
+in the grid's frame.
 
+When it starts afresh
+---------------------
 The next plan starts afresh (``MapChange.reused`` is False, with the reason) when the
-frame, resolution, shape, yaw bins or modes change, when the origin moves by a fraction
-of a cell or by the whole window, when the goal's cell leaves the grid (plans then fail
-with ``"invalid_goal"`` until it is back) or the set of modes feasible on the goal
-changes, and when more than ``refresh_fraction`` of the cells changed or neighbour a
-change (a fresh search is then cheaper than the repair). After such a large change the
-next plan is a plain A* (:func:`planner_adapters.plan`, ``stats["search"] == "astar"``),
-cheaper than building D* Lite's search, and no search is kept; the first update after it
-that changes less builds one again (``"dstar_lite fresh"``), which the next repairs. So a
-map that changes everywhere on every update costs about what ``plan`` costs.
+frame, resolution, shape or yaw bins change (every map must have the replanner's modes),
+when the origin moves by a fraction of a cell or by the whole window, when the goal's
+cell leaves the grid (plans then fail with ``"invalid_goal"`` until it is back) or the
+set of modes feasible on the goal changes, and when more than ``refresh_fraction`` of the
+cells changed or neighbour a change (a fresh search is then cheaper than the repair).
+After such a large change the next plan is a plain A* (:func:`planner_adapters.plan`,
+``stats["search"] == "astar"``), cheaper than building D* Lite's search, and no search is
+kept; the first update after it that changes less builds one again (``"dstar_lite
+fresh"``), which the next repairs. So a map that changes everywhere on every update costs
+about what ``plan`` costs. On the 20 x 20 m lattice of issue 14, a repair after a local
+change costs about 10 ms, as much as a fresh A* give or take 2 ms (BENCHMARKS.md,
+"Planning"): the search is the small part there.
 
 Examples
 --------

@@ -185,7 +185,7 @@ def replanning(scene: str, steps: int, seed: int) -> dict[str, Any]:
     fresh_first_ms, q = _ms(lambda: plan(ans, start_w, goal_w, **kw))
     times: dict[str, list[float]] = {"update": [], "plan": [], "update+plan": [], "fresh": [], "cpu update+plan": [],
                                      "cpu fresh": []}
-    pops, touched, reused, worst = [], [], 0, 0.0
+    pops, touched, settled, reused, worst = [], [], [], 0, 0.0
     start = start_w
     for step in range(steps):
         if not p.solved:
@@ -227,6 +227,7 @@ def replanning(scene: str, steps: int, seed: int) -> dict[str, Any]:
         reused += bool(change.reused)
         pops.append(p.stats.get("pops", 0))
         touched.append(change.touched_states)
+        settled.append(q.stats.get("settled", 0))
         if p.status != q.status:
             raise AssertionError(f"{scene} step {step}: replanner {p.status}, fresh A* {q.status}")
         if p.solved:
@@ -234,7 +235,8 @@ def replanning(scene: str, steps: int, seed: int) -> dict[str, Any]:
     out: dict[str, Any] = {k: _stats(v) for k, v in times.items() if v}
     out.update(first_plan_ms=first_ms, fresh_first_ms=fresh_first_ms, updates=len(times["fresh"]), reused=reused,
                pops_median=float(np.median(pops)) if pops else 0.0,
-               touched_median=float(np.median(touched)) if touched else 0.0, max_rel_cost_diff=worst)
+               touched_median=float(np.median(touched)) if touched else 0.0,
+               fresh_settled_median=float(np.median(settled)) if settled else 0.0, max_rel_cost_diff=worst)
     return out
 
 
@@ -270,7 +272,8 @@ def main(argv: list[str] | None = None) -> int:
               f"  (update {r['update']['median']:.1f}, plan {r['plan']['median']:.1f})"
               f" | fresh A* median {f['median']:6.1f} | CPU {r['cpu update+plan']['median']:.1f} vs"
               f" {r['cpu fresh']['median']:.1f} | {r['reused']}/{r['updates']} reused,"
-              f" pops {r['pops_median']:.0f}, touched {r['touched_median']:.0f}, first plan {r['first_plan_ms']:.1f}"
+              f" pops {r['pops_median']:.0f} (A* settles {r['fresh_settled_median']:.0f}),"
+              f" touched {r['touched_median']:.0f}, first plan {r['first_plan_ms']:.1f}"
               f" (A* {r['fresh_first_ms']:.1f}), max cost difference {r['max_rel_cost_diff']:.1e}")
     print(f"wall {result['wall_s']:.0f} s; load average at start {result['machine']['load_avg']}")
     if opts.out:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import doctest
 import math
 import pickle
-import time
 from types import SimpleNamespace
 
 import numpy as np
