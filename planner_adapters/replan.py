@@ -152,7 +152,8 @@ class Replanner:
     modes : iterable of str, optional
         Modes to plan with (default all in the first map); every later map must have them.
     max_nodes : int
-        Largest lattice accepted (the replanner holds about 25 bytes per state).
+        Largest lattice accepted (the replanner holds about 25 bytes per state, 41 once the
+        window has rolled).
     refresh_fraction : float
         In (0, 1]: an update that touches more than this fraction of the cells makes the
         next plan start afresh.
@@ -236,7 +237,7 @@ class Replanner:
         if status is not None:
             return Plan.failed(PLANNER_NAME, status, grid.frame, time.perf_counter() - t0, stats)
         if not reused and not self._build:          # after a large change: A*, no search kept
-            p = solve(problem, PLANNER_NAME, None, {})
+            p = solve(problem, PLANNER_NAME, None, {"max_nodes": self.max_nodes})
             stats.update(p.stats, search="astar")
             self._touched = 0
             return Plan(p.solved, p.waypoints, p.modes, p.cost, PLANNER_NAME, p.status, p.frame,
