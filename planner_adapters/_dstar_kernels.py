@@ -9,8 +9,8 @@ the moves into a state are the reverse of the moves out of it, at the same cost)
 
 Node ``N = M*K*R*C`` is a virtual start joined at cost 0 to the start state of every
 allowed start mode, so a start with several modes is one vertex. ``h(u) = hxy[m, i, j] +
-turn_cost * bins_apart(k, start_k)`` (the relaxed cost from the start states, as in
-:func:`planner_adapters.astar.relaxed_heuristic` but from the start), 0 on the virtual start. The
+turn_cost * bins_apart(k, start_k)`` (``hxy`` (M, R, C): the relaxed cost from the start
+states, :func:`planner_adapters.astar.relaxed_heuristic`), 0 on the virtual start. The
 start moves between searches, so instead of D* Lite's ``k_m`` the caller recomputes ``h``
 and every queued key (:func:`rekey`) before each search; ``g`` and ``rhs`` do not depend
 on ``h``, so the invariants hold and the search resumes where the last one stopped.

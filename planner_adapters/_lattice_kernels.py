@@ -1,11 +1,13 @@
-"""numba kernels of the lattice search (:mod:`planner_adapters.astar`): the moves, a heap, A*.
+"""numba kernels of the lattice search (:mod:`planner_adapters.astar`): the moves, the relaxed grid, A*.
 
 The lattice is the one of :mod:`planner_adapters.astar`, generated on the fly instead of
 stored: state ``(m, k, i, j)`` is node ``((m*K + k)*R + i)*C + j`` of ``F`` (M, K, R, C)
 bool (feasible), ``cost`` (M, R, C) float64 (``cost/<m>``, read only where ``F`` is true).
 :func:`moves` lists the moves out of one state; it is the single definition of the lattice
 for A* (:func:`astar`) and for the incremental search (:mod:`planner_adapters._dstar_kernels`).
-Every kernel is compiled on first use and cached on disk (numba ``cache=True``).
+:func:`relaxed_costs` is the heuristic's Dijkstra (a bucket queue); :func:`astar` uses the
+heap of :mod:`planner_adapters._heap`. Every kernel is compiled on first use and cached on
+disk (numba ``cache=True``).
 """
 
 from __future__ import annotations
