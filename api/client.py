@@ -289,6 +289,47 @@ class Client:
         params = None if layers is None else {"layers": ",".join(layers)}
         return MapResult.from_answer(self._get(f"maps/{map_id}", params))
 
+    def put_overlay(self, map_id: str, *, pose: tuple[float, float, float] | None = None,
+                    plan: Any = None, stamp: Any = None) -> dict[str, Any]:
+        """``PUT /v1/maps/{id}/overlay``: the robot's pose and a plan for the live page (``/viewer``) to draw.
+
+        Parameters
+        ----------
+        pose : (x, y, yaw), optional
+            The base in the map's frame [m, m, rad].
+        plan : planner_adapters.Plan or mapping, optional
+            A ``Plan`` (its ``waypoints``, ``modes``, ``solved``, ``cost``) or the contract's
+            ``{waypoints, modes?, solved?, cost?}``.
+        stamp : float or {sec, nanosec}, optional
+
+        Returns
+        -------
+        dict
+            ``{id, revision, pose, plan, stamp}`` (see :mod:`api.overlay`).
+        """
+        body: dict[str, Any] = {}
+        if pose is not None:
+            x, y, yaw = (float(v) for v in pose)
+            body["pose"] = {"x": x, "y": y, "yaw": yaw}
+        if plan is not None:
+            if not isinstance(plan, Mapping):
+                cost = float(plan.cost)
+                plan = {"waypoints": np.asarray(plan.waypoints, dtype=np.float64).tolist(),
+                        "modes": list(plan.modes), "solved": bool(plan.solved),
+                        **({"cost": cost} if np.isfinite(cost) else {})}
+            body["plan"] = codec.plain(plan)
+        if stamp is not None:
+            body["stamp"] = stamp
+        payload = codec.dumps(body, self.media_type)
+        with _map_exceptions():
+            response = self._http.put(f"/{API_VERSION}/maps/{map_id}/overlay", content=payload,
+                                      headers={"Content-Type": self.media_type})
+        return self._answer(response)
+
+    def get_overlay(self, map_id: str) -> dict[str, Any]:
+        """``GET /v1/maps/{id}/overlay``: ``{id, revision, pose, plan, stamp}``."""
+        return self._get(f"maps/{map_id}/overlay")
+
     def delete_map(self, map_id: str) -> None:
         """``DELETE /v1/maps/{id}``."""
         with _map_exceptions():

@@ -32,8 +32,8 @@ from typing import Any, Mapping, NoReturn, Sequence, TextIO
 from .errors import SREError
 from .params import PARAM_DOCS, Params
 
-__all__ = ["main", "build_parser", "plugin_commands", "PLUGIN_GROUP", "parse_pose", "parse_assignment", "parse_value", "format_summary",
-           "format_params", "DEMO_SENSOR_TILTS_DEG", "DEFAULT_DEMO_OUT"]
+__all__ = ["main", "build_parser", "plugin_commands", "PLUGIN_GROUP", "parse_pose", "parse_fov", "parse_assignment",
+           "parse_value", "format_summary", "format_params", "DEMO_SENSOR_TILTS_DEG", "DEFAULT_DEMO_OUT"]
 
 EXIT_OK, EXIT_OUTPUT, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -98,7 +98,12 @@ def _numbers(text: str, what: str) -> list[float]:
     return values
 
 
-def _parse_fov(text: str) -> dict[str, tuple[float, float]]:
+def parse_fov(text: str) -> dict[str, tuple[float, float]]:
+    """A field of view from ``EL_LO,EL_HI`` or ``EL_LO,EL_HI,AZ_LO,AZ_HI`` [deg], as ``sensor_fov`` takes it.
+
+    >>> parse_fov("-30,10")
+    {'elevation_deg': (-30.0, 10.0)}
+    """
     values = _numbers(text, "a field of view")
     if len(values) not in (2, 4):
         raise argparse.ArgumentTypeError(
@@ -275,7 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="T_world_base: x,y,z,qx,qy,qz,qw or x,y,z,roll,pitch,yaw [m, rad]; default identity")
     a.add_argument("--sensor-to-base", type=parse_pose, metavar="POSE",
                    help="T_base_sensor, same forms; default identity")
-    a.add_argument("--sensor-fov", type=_parse_fov, metavar="LO,HI[,AZ_LO,AZ_HI]",
+    a.add_argument("--sensor-fov", type=parse_fov, metavar="LO,HI[,AZ_LO,AZ_HI]",
                    help="the sensor's field of view in its frame [deg]; default estimated from the returns")
     a.add_argument("--bin-columns", type=int, metavar="N",
                    help=".bin only: float32 values per point, 4 (KITTI: x y z reflectance) or 5 (nuScenes: "
