@@ -22,14 +22,16 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 import sre
 from api import maps as map_contract
+from api import overlay as overlay_contract
 from api.schema import API_VERSION, openapi_components
 
 from .dependencies import get_settings
 from .errors import install_error_handlers
 from .maps import MapStore
 from .metrics import Metrics
+from .overlays import OverlayStore
 from .pool import WorkPool
-from .routers import analyze, health, maps, metrics
+from .routers import analyze, docs, health, maps, metrics, overlay, viewer
 from .settings import Settings
 from .work import warm_up
 
@@ -135,6 +137,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
         components = schema.setdefault("components", {})
         components.setdefault("schemas", {}).update(openapi_components())
         components["schemas"].update(map_contract.openapi_components())
+        components["schemas"].update(overlay_contract.openapi_components())
         components["securitySchemes"] = {"bearer": {"type": "http", "scheme": "bearer",
                                                     "description": "Only when the server has SRE_AUTH_TOKENS."}}
         app.openapi_schema = schema
@@ -153,12 +156,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """
     settings = settings or get_settings()
     app = FastAPI(title="SRE traversability service", version=sre.__version__, description=DESCRIPTION,
-                  lifespan=_lifespan)
+                  lifespan=_lifespan, docs_url=None, redoc_url=None)   # offline docs: routers/docs.py
     app.state.settings = settings
     app.state.pool = WorkPool(workers=settings.workers, queue_size=settings.queue_size,
                               executor=settings.executor)
     app.state.metrics = Metrics()
     app.state.maps = MapStore(max_maps=settings.max_maps, ttl_s=settings.map_ttl_s, directory=settings.map_dir)
+    app.state.overlays = OverlayStore()
     app.state.ready = False
     app.state.not_ready_reason = "the workers are warming up"
     app.state.defaults = None
@@ -166,6 +170,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(analyze.router)
     app.include_router(maps.router)
+    app.include_router(overlay.router)
+    app.include_router(viewer.router)
+    app.include_router(docs.router)
     app.include_router(health.router)
     app.include_router(metrics.router)
     install_error_handlers(app)

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import InvalidInputError
 from .layers import LAYER_UNITS, UNKNOWN_MODE
 
-__all__ = ["render_layer_png", "render_layers", "UNKNOWN_GREY"]
+__all__ = ["render_layer_png", "render_layers", "UNKNOWN_GREY", "default_cmap", "layer_unit", "fixed_range"]
 
 UNKNOWN_GREY = (0.6, 0.6, 0.6)
 """RGB of unknown cells."""
@@ -28,19 +28,35 @@ _DEFAULT_CMAPS = {"cost": "RdYlGn_r", "elevation": "terrain", "clearance": "viri
                   "mode": "tab10", "feasible": "RdYlGn", "step": "magma", "slope": "magma", "roughness": "magma"}
 
 
-def _default_cmap(name: str) -> str:
+_MAP_LAYER_UNITS = {"observed_count": "scans", "last_seen": "s since the first scan"}
+
+
+def default_cmap(name: str) -> str:
+    """The matplotlib colour map a layer is drawn with (``cost*``: ``RdYlGn_r``, ...; else ``viridis``).
+
+    >>> default_cmap("cost/walk"), default_cmap("elevation"), default_cmap("observed_count")
+    ('RdYlGn_r', 'terrain', 'viridis')
+    """
     for prefix, cmap in _DEFAULT_CMAPS.items():
         if name.startswith(prefix):
             return cmap
     return "viridis"
 
 
-def _unit(name: str) -> str:
+def layer_unit(name: str) -> str:
+    """The unit shown on a layer's colour bar (a yaw stack ``feasible/<m>`` is drawn as a share of its bins)."""
     if name.startswith("feasible/"):
         return "share of yaw bins feasible"
     if name.startswith("cost/"):
         return LAYER_UNITS["cost/"]
-    return LAYER_UNITS.get(name, "")
+    return LAYER_UNITS.get(name, _MAP_LAYER_UNITS.get(name, ""))
+
+
+def fixed_range(name: str) -> tuple[float, float] | None:
+    """``(0, 1)`` for the layers whose colour bar is fixed (costs, 0/1 layers, ``roughness``); None: data min..max."""
+    if name.startswith(("cost", "known", "feasible", "roughness")) and name != "roughness_paper":
+        return (0.0, 1.0)
+    return None
 
 
 def render_layer_png(path: str | Path, grid: Mapping[str, Any], layer: ArrayLike, name: str, *,
@@ -96,8 +112,9 @@ def render_layer_png(path: str | Path, grid: Mapping[str, Any], layer: ArrayLike
         data[a == UNKNOWN_MODE] = np.nan
     unknown = np.isnan(data)
     finite = data[np.isfinite(data)]
-    if name.startswith(("cost", "known", "feasible", "roughness")) and name != "roughness_paper":
-        vmin, vmax = 0.0, 1.0
+    fixed = fixed_range(name)
+    if fixed is not None:
+        vmin, vmax = fixed
     elif finite.size:
         vmin, vmax = float(finite.min()), float(finite.max())
     else:
@@ -106,7 +123,7 @@ def render_layer_png(path: str | Path, grid: Mapping[str, Any], layer: ArrayLike
         vmax = vmin + 1.0
     has_inf = bool(np.isposinf(data).any())
     shown = np.ma.masked_invalid(np.where(np.isposinf(data), vmax + 1.0, data))
-    cm = matplotlib.colormaps[cmap or _default_cmap(name)]
+    cm = matplotlib.colormaps[cmap or default_cmap(name)]
     if name == "mode":
         n = max(2, int(np.nanmax(data)) + 1) if finite.size else 2
         cm = ListedColormap(cm(np.arange(n) % cm.N), name="modes")
@@ -119,7 +136,7 @@ def render_layer_png(path: str | Path, grid: Mapping[str, Any], layer: ArrayLike
     im = ax.imshow(shown, origin="lower", extent=(ox, ox + cols * r, oy, oy + rows * r), cmap=cm,
                    vmin=vmin, vmax=vmax, interpolation="nearest")
     bar = fig.colorbar(im, ax=ax, extend="max" if has_inf else "neither")
-    unit = _unit(name)
+    unit = layer_unit(name)
     label = f"{name} [{unit}]" if unit else name
     bar.set_label(label + (" (white: +inf)" if has_inf else ""))
     frame = grid.get("frame", "")
