@@ -54,12 +54,13 @@ def _pose_at(course: Course, t: float) -> np.ndarray:
 
 def write_course_bag(path: str | Path, course: Course, storage: str, *, tf_times: Sequence[float] | None = None,
                      sensor_frame: str = "lidar", base_frame: str = "base_link", odom_frame: str = "odom",
-                     static_tf: bool = True, t0_s: int = T0_S, log_delay_ns: int = 2_000_000,
-                     point_dtype: str = "<f4") -> Path:
+                     static_tf: bool = True, odometry_topic: str | None = None, t0_s: int = T0_S,
+                     log_delay_ns: int = 2_000_000, point_dtype: str = "<f4") -> Path:
     """Write ``course`` as a rosbag2 folder at ``path`` (see the module docstring); returns the path.
 
     ``tf_times`` are course times [s] (0 = the first scan); ``static_tf=False`` leaves out
-    ``base_link -> lidar`` (a bag with a missing frame).
+    ``base_link -> lidar`` (a bag with a missing frame); ``odometry_topic`` puts the base poses
+    on that ``nav_msgs/Odometry`` topic instead of ``/tf``.
     """
     path = Path(path)
     times = list(course.stamps) if tf_times is None else list(tf_times)
@@ -67,6 +68,8 @@ def write_course_bag(path: str | Path, course: Course, storage: str, *, tf_times
         out.add_topic("/tf_static", msgs.TF_MESSAGE)
         out.add_topic("/tf", msgs.TF_MESSAGE)
         out.add_topic(CLOUD_TOPIC, msgs.POINT_CLOUD2)
+        if odometry_topic is not None:
+            out.add_topic(odometry_topic, msgs.ODOMETRY)
         if static_tf:
             mount = course.scans[0].sensor_to_base
             out.write("/tf_static", _ns(t0_s), {"transforms": [_tf(base_frame, sensor_frame, mount, _ns(t0_s))]})
@@ -74,7 +77,16 @@ def write_course_bag(path: str | Path, course: Course, storage: str, *, tf_times
             on_scan = [k for k, s in enumerate(course.stamps) if s == t]
             T = course.scans[on_scan[0]].base_pose if on_scan else _pose_at(course, t)
             stamp = _ns(t0_s) + _ns(t)
-            out.write("/tf", stamp + log_delay_ns, {"transforms": [_tf(odom_frame, base_frame, T, stamp)]})
+            tf = _tf(odom_frame, base_frame, T, stamp)
+            if odometry_topic is None:
+                out.write("/tf", stamp + log_delay_ns, {"transforms": [tf]})
+                continue
+            tr = tf["transform"]
+            zero6 = {"linear": {"x": 0.0, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}
+            out.write(odometry_topic, stamp + log_delay_ns, {
+                "header": tf["header"], "child_frame_id": base_frame,
+                "pose": {"pose": {"position": tr["translation"], "orientation": tr["rotation"]}, "covariance": [0.0] * 36},
+                "twist": {"twist": zero6, "covariance": [0.0] * 36}})
         for scan, t in zip(course.scans, course.stamps):
             stamp = _ns(t0_s) + _ns(t)
             cloud = to_pointcloud2(scan.points, dtype=point_dtype)

@@ -181,11 +181,11 @@ class InputBag:
                 if pose_topic is not None and normalize_frame(t.child_frame_id) == normalize_frame(base_frame):
                     continue                 # the pose topic gives this edge
                 tr, q = t.transform.translation, t.transform.rotation
-                tree.add(t.header.frame_id, t.child_frame_id, _ns(t.header.stamp) * 1e-9, [tr.x, tr.y, tr.z],
+                tree.add(t.header.frame_id, t.child_frame_id, _ns(t.header.stamp), [tr.x, tr.y, tr.z],
                          [q.x, q.y, q.z, q.w], static=topic == TF_STATIC_TOPIC)
         for parent, child, stamp_ns, pose in pose_samples:
             p, q = pose.position, pose.orientation
-            tree.add(parent, child, stamp_ns * 1e-9, [p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
+            tree.add(parent, child, stamp_ns, [p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
         if pose_topic is not None and pose_child is not None and pose_child != normalize_frame(base_frame):
             raise TfError(f"pose topic {pose_topic!r} gives frame {pose_child!r}, not the base frame "
                           f"{normalize_frame(base_frame)!r} (--base-frame)", frame=pose_child)

@@ -322,8 +322,8 @@ def replay(in_bag: str | Path, out_bag: str | Path, options: ReplayOptions | Non
                         continue
                     t = cloud.stamp_s
                     try:
-                        pose = tree.lookup(opts.odom_frame, opts.base_frame, t)
-                        mount = tree.lookup(opts.base_frame, cloud.frame_id, t)
+                        pose = tree.lookup(opts.odom_frame, opts.base_frame, cloud.stamp_ns)
+                        mount = tree.lookup(opts.base_frame, cloud.frame_id, cloud.stamp_ns)
                     except ExtrapolationError:
                         summary.skipped["without TF at their stamp"] = \
                             summary.skipped.get("without TF at their stamp", 0) + 1

@@ -3,7 +3,9 @@
 The tree holds one edge per child frame, ``parent -> child``, with the transform
 ``T_parent_child`` (it maps points in the child frame into the parent frame, as
 ``geometry_msgs/TransformStamped`` does): static edges (``/tf_static``) hold for every stamp,
-dynamic ones (``/tf``, or a pose topic) are samples in time. :meth:`TransformTree.lookup`
+dynamic ones (``/tf``, or a pose topic) are samples in time. Stamps are integer nanoseconds, as
+in the messages: epoch seconds in a float64 resolve only about 0.24 µs, and at walking speed
+that is already a micrometre of pose. :meth:`TransformTree.lookup`
 follows tf2's ``lookupTransform(target, source, t)``: ``T_target_source`` through the
 frames' nearest common ancestor, each dynamic edge interpolated at ``t`` between the two
 samples around it (translation linearly, rotation by slerp), as tf2 does. A stamp outside
@@ -18,12 +20,12 @@ Errors name what is missing (``TfError`` is a ``ValueError``)::
     └── ExtrapolationError    a stamp outside an edge's samples
 
 >>> tree = TransformTree()
->>> tree.add("odom", "base_link", 0.0, [0.0, 0.0, 0.0], [0, 0, 0, 1])
->>> tree.add("odom", "base_link", 2.0, [2.0, 0.0, 0.0], [0, 0, 0, 1])
->>> tree.add("base_link", "lidar", 0.0, [0.1, 0.0, 1.7], [0, 0, 0, 1], static=True)
->>> tree.lookup("odom", "lidar", 0.5)[:3, 3].tolist()
+>>> tree.add("odom", "base_link", 0, [0.0, 0.0, 0.0], [0, 0, 0, 1])
+>>> tree.add("odom", "base_link", 2_000_000_000, [2.0, 0.0, 0.0], [0, 0, 0, 1])
+>>> tree.add("base_link", "lidar", 0, [0.1, 0.0, 1.7], [0, 0, 0, 1], static=True)
+>>> tree.lookup("odom", "lidar", 500_000_000)[:3, 3].tolist()        # at t = 0.5 s
 [0.6, 0.0, 1.7]
->>> tree.lookup("odom", "camera", 0.5)
+>>> tree.lookup("odom", "camera", 500_000_000)
 Traceback (most recent call last):
 ...
 api.rosbag.tf.FrameNotFoundError: frame 'camera' is not in the TF tree (frames: base_link, lidar, odom)
@@ -112,6 +114,11 @@ def slerp(q0: ArrayLike, q1: ArrayLike, s: float) -> NDArray[np.float64]:
     return out / np.linalg.norm(out)
 
 
+def _seconds(ns: int) -> str:
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    return f"{sec}.{nsec:09d}"
+
+
 def _matrix(translation: NDArray[np.float64], quaternion: NDArray[np.float64]) -> NDArray[np.float64]:
     T = np.eye(4)
     T[:3, :3] = quaternion_to_matrix(quaternion)
@@ -123,12 +130,12 @@ def _matrix(translation: NDArray[np.float64], quaternion: NDArray[np.float64]) -
 class _Edge:
     parent: str
     static: bool
-    times: list[float] = field(default_factory=list)
+    times: list[int] = field(default_factory=list)              # [ns]
     translations: list[NDArray[np.float64]] = field(default_factory=list)
     quaternions: list[NDArray[np.float64]] = field(default_factory=list)
     _sorted: bool = True
 
-    def add(self, t: float, translation: NDArray[np.float64], quaternion: NDArray[np.float64]) -> None:
+    def add(self, t: int, translation: NDArray[np.float64], quaternion: NDArray[np.float64]) -> None:
         if self.static:                             # a static edge holds its latest value
             self.times, self.translations, self.quaternions = [t], [translation], [quaternion]
             return
@@ -146,7 +153,7 @@ class _Edge:
             self.quaternions = [self.quaternions[k] for k in order]
             self._sorted = True
 
-    def at(self, t: float, tolerance_s: float, child: str) -> NDArray[np.float64]:
+    def at(self, t: int, tolerance_ns: int, child: str) -> NDArray[np.float64]:
         if self.static:
             return _matrix(self.translations[0], self.quaternions[0])
         self._sort()
@@ -159,11 +166,11 @@ class _Edge:
             trans = (1.0 - s) * self.translations[k - 1] + s * self.translations[k]
             return _matrix(trans, slerp(self.quaternions[k - 1], self.quaternions[k], s))
         nearest = 0 if k == 0 else len(times) - 1
-        if abs(t - times[nearest]) <= tolerance_s:
+        if abs(t - times[nearest]) <= tolerance_ns:
             return _matrix(self.translations[nearest], self.quaternions[nearest])
         raise ExtrapolationError(
-            f"no transform {self.parent} -> {child} at t = {t:.9f} s: its {len(times)} sample(s) on /tf span "
-            f"[{times[0]:.9f}, {times[-1]:.9f}] s", frame=child)
+            f"no transform {self.parent} -> {child} at t = {_seconds(t)} s: its {len(times)} sample(s) span "
+            f"[{_seconds(times[0])}, {_seconds(times[-1])}] s", frame=child)
 
 
 class TransformTree:
@@ -180,6 +187,7 @@ class TransformTree:
         if not (tolerance_s >= 0 and math.isfinite(tolerance_s)):
             raise ValueError(f"`tolerance_s` must be >= 0 s, got {tolerance_s!r}")
         self.tolerance_s = float(tolerance_s)
+        self._tolerance_ns = int(round(tolerance_s * 1e9))
         self._edges: dict[str, _Edge] = {}
 
     @property
@@ -192,9 +200,9 @@ class TransformTree:
         edge = self._edges.get(frame)
         return None if edge is None else edge.parent
 
-    def add(self, parent: str, child: str, stamp_s: float, translation: ArrayLike, quaternion: ArrayLike, *,
+    def add(self, parent: str, child: str, stamp_ns: int, translation: ArrayLike, quaternion: ArrayLike, *,
             static: bool = False) -> None:
-        """Add ``T_parent_child`` at ``stamp_s`` [s] (translation [m], quaternion ``(x, y, z, w)``).
+        """Add ``T_parent_child`` at ``stamp_ns`` [ns] (translation [m], quaternion ``(x, y, z, w)``).
 
         Raises
         ------
@@ -208,9 +216,9 @@ class TransformTree:
         trans = np.asarray(translation, dtype=np.float64).reshape(3)
         quat = np.asarray(quaternion, dtype=np.float64).reshape(4)
         norm = float(np.linalg.norm(quat))
-        if not (np.isfinite(trans).all() and np.isfinite(quat).all() and math.isfinite(stamp_s)) or norm < 1e-9:
-            raise TfError(f"transform {parent} -> {child} at t = {stamp_s} s is not finite (or a zero quaternion)",
-                          frame=child)
+        if not (np.isfinite(trans).all() and np.isfinite(quat).all()) or norm < 1e-9:
+            raise TfError(f"transform {parent} -> {child} at t = {_seconds(stamp_ns)} s is not finite (or a zero "
+                          "quaternion)", frame=child)
         edge = self._edges.get(child)
         if edge is None:
             edge = self._edges[child] = _Edge(parent, static)
@@ -218,7 +226,7 @@ class TransformTree:
             raise TfError(f"frame {child!r} has two parents in the bag: {edge.parent!r} and {parent!r}", frame=child)
         elif edge.static != static:
             raise TfError(f"transform {parent} -> {child} is on both /tf and /tf_static", frame=child)
-        edge.add(float(stamp_s), trans, quat / norm)
+        edge.add(int(stamp_ns), trans, quat / norm)
 
     def _chain(self, frame: str) -> list[str]:
         """``frame``, its parent, ..., the root."""
@@ -229,15 +237,15 @@ class TransformTree:
                 raise TfError(f"the TF tree has a loop through frame {frame!r}", frame=frame)
         return chain
 
-    def _to_ancestor(self, chain: list[str], stop: int, t: float) -> NDArray[np.float64]:
+    def _to_ancestor(self, chain: list[str], stop: int, t: int) -> NDArray[np.float64]:
         """``T_ancestor_frame`` for ``chain[0]`` up to ``chain[stop]``."""
         T = np.eye(4)
         for child in reversed(chain[:stop]):
-            T = T @ self._edges[child].at(t, self.tolerance_s, child)
+            T = T @ self._edges[child].at(t, self._tolerance_ns, child)
         return T
 
-    def lookup(self, target: str, source: str, stamp_s: float) -> NDArray[np.float64]:
-        """``T_target_source`` at ``stamp_s`` [s]: maps points in ``source`` into ``target`` (4 x 4).
+    def lookup(self, target: str, source: str, stamp_ns: int) -> NDArray[np.float64]:
+        """``T_target_source`` at ``stamp_ns`` [ns]: maps points in ``source`` into ``target`` (4 x 4).
 
         Raises
         ------
@@ -256,6 +264,6 @@ class TransformTree:
         if common is None:
             raise NotConnectedError(f"frames {source!r} and {target!r} are not connected: {source!r} hangs under "
                                     f"{up_source[-1]!r}, {target!r} under {up_target[-1]!r}", frame=source)
-        T_common_source = self._to_ancestor(up_source, up_source.index(common), stamp_s)
-        T_common_target = self._to_ancestor(up_target, up_target.index(common), stamp_s)
+        T_common_source = self._to_ancestor(up_source, up_source.index(common), int(stamp_ns))
+        T_common_target = self._to_ancestor(up_target, up_target.index(common), int(stamp_ns))
         return np.linalg.solve(T_common_target, T_common_source)

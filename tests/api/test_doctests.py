@@ -7,7 +7,8 @@ import importlib
 
 import pytest
 
-MODULES = ["api.errors", "api.codec", "api.pointcloud2", "api.schema", "api.client", "api.example_scan",
+MODULES = ["api.errors", "api.codec", "api.pointcloud2", "api.schema", "api.client", "api.example_scan", "api.overlay",
+           "api.rosbag.tf", "api.rosbag.messages",
            "service.settings"]
 
 
