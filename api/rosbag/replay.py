@@ -157,8 +157,11 @@ class _LocalMap:
     def add(self, cloud: Any, pose: np.ndarray, sensor_to_base: np.ndarray, stamp_ns: int) -> tuple[Any, float]:
         from api.pointcloud2 import xyz_of
 
+        from .messages import seconds_of, stamp_of
+
         t0 = time.perf_counter()
-        self.map.update(xyz_of(cloud), pose=pose, sensor_to_base=sensor_to_base, stamp=stamp_ns * 1e-9,
+        # seconds as the server reads {sec, nanosec} (api.maps.stamp_seconds), so both give the same bytes
+        self.map.update(xyz_of(cloud), pose=pose, sensor_to_base=sensor_to_base, stamp=seconds_of(stamp_of(stamp_ns)),
                         sensor_fov=self.sensor_fov)
         return self.map, (time.perf_counter() - t0) * 1e3
 

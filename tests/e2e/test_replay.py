@@ -21,6 +21,7 @@ pytest.importorskip("rosbags")
 from rosbags.rosbag2 import Reader  # noqa: E402
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
 
+from api.rosbag.messages import seconds_of, stamp_of  # noqa: E402
 from api.rosbag.replay import ReplayOptions, main, replay  # noqa: E402
 from planner_adapters import plan  # noqa: E402
 from planner_adapters.exports import NAV2_TO_OCCUPANCY, from_grid_map_msg, to_nav2_costmap  # noqa: E402
@@ -28,6 +29,7 @@ from sre.mapping import TerrainMap  # noqa: E402
 from sre.transform import yaw_of  # noqa: E402
 from tests.bags import CLOUD_TOPIC, T0_S, write_course_bag  # noqa: E402
 from tests.courses import corridor, drive, straight_poses  # noqa: E402
+from tests.service._server import running_server  # noqa: E402
 
 GRID = {"size": [8.0, 8.0], "resolution": 0.2, "yaw_bins": 4}
 GOAL = (5.5, 0.0, 0.0)           # 2 m ahead of the last pose, down the corridor
@@ -42,7 +44,7 @@ def course():
 
 def _bag_stamp_s(t: float) -> float:
     """A course time as the replay reads it from the bag: header stamp [ns] in seconds."""
-    return (T0_S * 10**9 + int(round(t * 1e9))) * 1e-9
+    return seconds_of(stamp_of(T0_S * 10**9 + int(round(t * 1e9))))
 
 
 @pytest.fixture(scope="module")
@@ -88,11 +90,17 @@ def _store_from_bag(conn):
     return store
 
 
+@pytest.fixture(scope="module")
+def replayed(tmp_path_factory, bags):
+    """Each course bag replayed in process with a goal: storage -> (summary, output bag)."""
+    d = tmp_path_factory.mktemp("replayed")
+    return {s: (replay(bags[s], d / s, ReplayOptions(grid=GRID, goal=GOAL)), d / s) for s in bags}
+
+
 @pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
-def test_replayed_bag_holds_the_maps_of_the_library(tmp_path, bags, course, truth, storage):
+def test_replayed_bag_holds_the_maps_of_the_library(replayed, course, truth, storage):
     steps, final = truth
-    out = tmp_path / "out"
-    s = replay(bags[storage], out, ReplayOptions(grid=GRID, goal=GOAL))
+    s, out = replayed[storage]
     assert (s.fused, s.clouds, s.skipped, s.storage) == (8, 8, {}, storage)
     assert all(np.array_equal(p, scan.base_pose) for p, scan in zip(s.poses, course.scans))
     assert (out / "metadata.yaml").is_file() and any(out.glob("*.mcap" if storage == "mcap" else "*.db3"))
@@ -231,3 +239,23 @@ def test_sre_replay_is_a_plug_in_command_of_sre(tmp_path, course):
     summary = json.loads(done.stdout)
     assert summary["fused"] == 2 and summary["counts"]["/sre/grid_map"] == 2 and summary["cloud_topic"] == CLOUD_TOPIC
     assert summary["grid"]["shape"] == [40, 40] and summary["plan"]["planner"] == "astar"
+
+
+def test_replay_through_a_server_writes_the_same_bag_and_posts_the_overlay(tmp_path, bags, replayed):
+    from api.client import Client
+
+    local, local_out = replayed["mcap"]
+    with running_server(workers=1, queue_size=2, request_timeout_s=120) as server:
+        s = replay(bags["mcap"], tmp_path / "out", ReplayOptions(grid=GRID, goal=GOAL, server=server.url))
+        with Client(server.url, timeout=60.0) as c:
+            overlay = c.get_overlay(s.map_id)
+            kept = c.get_map(s.map_id, layers=[])
+    assert s.fused == local.fused == 8 and kept.scans == 8           # the map stays on the server (no --delete-map)
+    mine, _ = _messages(tmp_path / "out")
+    theirs, _ = _messages(local_out)
+    for topic in ("/sre/occupancy", "/sre/grid_map", "/sre/plan", "/tf", "/tf_static"):
+        assert mine[topic] == theirs[topic], topic                   # same bytes, same log times
+    last = local.poses[-1]
+    assert overlay["revision"] == 9 and overlay["pose"]["x"] == pytest.approx(last[0, 3])
+    assert np.allclose(overlay["plan"]["waypoints"], local.plan.waypoints)
+    assert overlay["stamp"] == pytest.approx(_bag_stamp_s(0.7))
