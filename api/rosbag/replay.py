@@ -35,7 +35,7 @@ import math
 import statistics
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, Mapping, Sequence, TextIO
@@ -66,6 +66,7 @@ class ReplayOptions:
     plan_every: int = 0                      # also plan after every N-th fused scan (0: after the last only)
     storage: str | None = None               # 'sqlite3' | 'mcap'; default the input's
     prefix: str = "/sre"
+    grid_map_layers: Sequence[str] | None = None   # layers of the GridMap (default every layer)
     tf_tolerance_s: float = 0.0
     server: str | None = None
     token: str | None = None
@@ -175,15 +176,13 @@ class _LocalMap:
 class _RemoteMap:
     """A map on a running server (``POST /v1/maps/{id}/scans``)."""
 
-    def __init__(self, opts: ReplayOptions) -> None:
+    def __init__(self, opts: ReplayOptions, names: list[str]) -> None:
         from api.client import Client
-        from sre.mapping import map_layer_names
-        from sre.robot import RobotProfile
 
         self.client = Client(opts.server or "", token=opts.token)
         made = self.client.create_map(grid=opts.grid, robot=opts.robot, params=opts.params, frame_id=opts.odom_frame)
         self.id = made.id
-        self.names = map_layer_names(RobotProfile.from_any(opts.robot))
+        self.names = names                  # the layers each scan's answer brings back
 
     def add(self, cloud: Any, pose: np.ndarray, sensor_to_base: np.ndarray, stamp_ns: int) -> tuple[Any, float]:
         from .messages import stamp_of
@@ -297,13 +296,19 @@ def replay(in_bag: str | Path, out_bag: str | Path, options: ReplayOptions | Non
         if first is None:
             raise ValueError(f"{in_bag}: no message on {topic}")
         _check_frames(tree, opts, first.frame_id, topic)
+        names = _grid_map_names(opts)
         if Path(out_bag).exists():
             raise FileExistsError(f"{out_bag} exists; sre replay writes a new bag and overwrites nothing")
         tf_topics = [t for t in (TF_STATIC_TOPIC, TF_TOPIC) if bag.topics.get(t) == TF_MESSAGE]
         tf_queue = list(bag.raw(tf_topics))
-        backend: _LocalMap | _RemoteMap = _RemoteMap(opts) if opts.server else _LocalMap(opts)
+        if opts.server:                      # what the outputs, the summary and the planner read
+            wanted = set(names) | {"cost", "known", "observed_count"}
+            every = _grid_map_names(replace(opts, grid_map_layers=None))
+            backend: _LocalMap | _RemoteMap = _RemoteMap(opts, [n for n in every if n in wanted or (
+                opts.goal is not None and n.startswith(("feasible/", "cost/")))])
+        else:
+            backend = _LocalMap(opts)
         summary.map_id = backend.id
-        names: list[str] | None = None
         p = opts.prefix.rstrip("/")
         topics = {"occupancy": f"{p}/occupancy", "grid_map": f"{p}/grid_map", "plan": f"{p}/plan"}
         bar = _Progress(summary.clouds, progress)
@@ -344,8 +349,6 @@ def replay(in_bag: str | Path, out_bag: str | Path, options: ReplayOptions | Non
                     while k_tf < len(tf_queue) and tf_queue[k_tf][1] <= cloud.log_ns:
                         out.write(tf_queue[k_tf][0], tf_queue[k_tf][1], tf_queue[k_tf][2])
                         k_tf += 1
-                    if names is None:
-                        names = list(current.layers)
                     occ, gm = map_messages(current.grid, current.layers, names, cloud.stamp_ns, opts.odom_frame)
                     out.write(topics["occupancy"], cloud.log_ns, occ)
                     out.write(topics["grid_map"], cloud.log_ns, gm)
@@ -375,6 +378,22 @@ def replay(in_bag: str | Path, out_bag: str | Path, options: ReplayOptions | Non
         summary.cells = int(known.size)
     summary.wall_s = time.perf_counter() - t_start
     return summary
+
+
+def _grid_map_names(opts: ReplayOptions) -> list[str]:
+    """The GridMap's layers: ``grid_map_layers`` checked against the map's, or every layer of the map."""
+    from sre.errors import InvalidInputError
+    from sre.mapping import map_layer_names
+    from sre.robot import RobotProfile
+
+    every = map_layer_names(RobotProfile.from_any(opts.robot))
+    if opts.grid_map_layers is None:
+        return every
+    unknown = [n for n in opts.grid_map_layers if n not in every]
+    if unknown or not opts.grid_map_layers:
+        raise InvalidInputError(f"--grid-map-layers: unknown layer(s) {', '.join(unknown) or '(none given)'}; "
+                                f"the map's layers: {', '.join(every)}", field="grid_map_layers")
+    return list(opts.grid_map_layers)
 
 
 def _chain(first: Any, rest: Any) -> Any:
@@ -445,6 +464,8 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--plan-every", type=int, default=0, metavar="N", help="also plan after every N-th fused scan")
     o.add_argument("--storage", choices=("sqlite3", "mcap"), help="output storage (default: the input's)")
     o.add_argument("--prefix", default="/sre", help="output topic prefix (default /sre)")
+    o.add_argument("--grid-map-layers", metavar="A,B", type=lambda t: [n for n in t.split(",") if n],
+                   help="layers of the GridMap (default every layer; a yaw stack gives one layer per bin)")
     s = p.add_argument_group("server")
     s.add_argument("--server", metavar="URL", help="send the scans to this SRE server instead of computing here")
     s.add_argument("--token", help="bearer token for --server")
@@ -500,6 +521,7 @@ def _options(args: argparse.Namespace) -> ReplayOptions:
                          odom_frame=args.odom_frame, every=args.every, grid=_grid(args.grid), robot=robot,
                          params=dict(args.param) or None, sensor_fov=args.sensor_fov, goal=args.goal,
                          planner=args.planner, plan_every=args.plan_every, storage=args.storage, prefix=args.prefix,
+                         grid_map_layers=args.grid_map_layers,
                          tf_tolerance_s=args.tf_tolerance, server=args.server, token=args.token,
                          delete_map=args.delete_map)
 

@@ -7,6 +7,7 @@ OccupancyGrid, Path and TFMessage, and for GridMap the definition the bag itself
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import subprocess
@@ -178,12 +179,25 @@ def test_replayed_bag_holds_the_maps_of_the_library(replayed, course, truth, sto
     assert s.known_cells == int(final.layers["known"].sum()) and s.cells == 1600
 
 
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
 def test_poses_are_interpolated_between_tf_samples_and_every_n_th_cloud_is_fused(tmp_path, course):
     # odom -> base_link only 50 ms before and after each scan (and never at a scan's stamp).
     times = sorted({round(t + d, 3) for t in course.stamps for d in (-0.05, 0.05)})
     bag = write_course_bag(tmp_path / "in", course, "mcap", tf_times=times)
-    s = replay(bag, tmp_path / "out", ReplayOptions(grid=GRID, every=2))
+    terminal = _Terminal()
+    s = replay(bag, tmp_path / "out", ReplayOptions(grid=GRID, every=2, goal=(4.5, 0.0, 0.0), plan_every=2,
+                                                    grid_map_layers=["cost", "feasible/walk"]), progress=terminal)
     assert s.fused == 4 and s.clouds == 8
+    assert s.counts["/sre/plan"] == 2 and s.counts["/sre/grid_map"] == 4          # plans after scans 2 and 4
+    msgs, conns = _messages(tmp_path / "out")
+    gm = _store_from_bag(conns["/sre/grid_map"]).deserialize_cdr(msgs["/sre/grid_map"][0][1],
+                                                                 "grid_map_msgs/msg/GridMap")
+    assert list(gm.layers) == ["cost"] + [f"feasible/walk/{k}" for k in range(4)]
+    assert "8/8 clouds, 4 fused" in terminal.getvalue() and terminal.getvalue().endswith("\n")
     for pose, scan in zip(s.poses, course.scans[::2]):
         assert np.allclose(pose, scan.base_pose, atol=1e-9)
     assert np.allclose(s.sensor_to_base[0], course.scans[0].sensor_to_base, atol=1e-12)
@@ -223,6 +237,9 @@ def test_bad_input_is_a_usage_error(tmp_path, bags, capsys):
     assert "a goal is X,Y or X,Y,YAW" in capsys.readouterr().err
     assert main([str(bags["mcap"]), str(tmp_path / "out"), "--grid", "resolution=-1"]) == 2
     assert "resolution" in capsys.readouterr().err
+    assert main([str(bags["mcap"]), str(tmp_path / "out"), "--grid-map-layers", "cost,cots"]) == 2
+    assert "unknown layer(s) cots" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
     existing = tmp_path / "exists"
     existing.mkdir()
     assert main([str(bags["mcap"]), str(existing)]) == 1
