@@ -85,7 +85,8 @@ def write_course_bag(path: str | Path, course: Course, storage: str, *, tf_times
             zero6 = {"linear": {"x": 0.0, "y": 0.0, "z": 0.0}, "angular": {"x": 0.0, "y": 0.0, "z": 0.0}}
             out.write(odometry_topic, stamp + log_delay_ns, {
                 "header": tf["header"], "child_frame_id": base_frame,
-                "pose": {"pose": {"position": tr["translation"], "orientation": tr["rotation"]}, "covariance": [0.0] * 36},
+                "pose": {"pose": {"position": tr["translation"], "orientation": tr["rotation"]},
+                         "covariance": [0.0] * 36},
                 "twist": {"twist": zero6, "covariance": [0.0] * 36}})
         for scan, t in zip(course.scans, course.stamps):
             stamp = _ns(t0_s) + _ns(t)

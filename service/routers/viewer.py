@@ -48,7 +48,7 @@ def _lut(cmap: str) -> list[list[int]]:
 
 
 def scales(names: list[str]) -> dict[str, Any]:
-    """Colour map, unit and fixed range of each layer, and the tables of those colour maps (see the module docstring)."""
+    """Colour map, unit and fixed range of each layer, and the tables of those colour maps (module docstring)."""
     layers = {n: {"cmap": default_cmap(n), "unit": layer_unit(n), "range": fixed_range(n),
                   "categorical": n == "mode"} for n in names}
     return {"unknown_rgb": [int(round(255 * c)) for c in UNKNOWN_GREY], "over_rgb": [255, 255, 255],

@@ -26,7 +26,7 @@ def _rz(yaw):
 
 @pytest.fixture
 def tree():
-    """odom -> base_link moving 1 m/s along x while turning 90 deg/s; base_link -> lidar static, 1.7 m up, 10 deg nose down."""
+    """odom -> base_link: 1 m/s along x, turning 90 deg/s; base_link -> lidar: static, 1.7 m up, 10 deg nose down."""
     t = TransformTree()
     t.add("odom", "base_link", T0, [0.0, 0.0, 0.0], _yaw_q(0.0))
     t.add("odom", "base_link", T0 + S, [1.0, 0.0, 0.0], _yaw_q(math.pi / 2))

@@ -249,8 +249,9 @@ def test_bad_input_is_a_usage_error(tmp_path, bags, capsys):
 def test_sre_replay_is_a_plug_in_command_of_sre(tmp_path, course):
     bag = write_course_bag(tmp_path / "in", course, "mcap", tf_times=course.stamps)
     sre_bin = Path(sys.executable).with_name("sre")
-    done = subprocess.run([str(sre_bin), "replay", str(bag), str(tmp_path / "out"), "--every", "4", "--grid",
-                           "size=8", "--grid", "resolution=0.2", "--grid", "yaw_bins=4", "--goal", "5.5,-0.2", "--json"],
+    grid = ["--grid", "size=8", "--grid", "resolution=0.2", "--grid", "yaw_bins=4"]
+    done = subprocess.run([str(sre_bin), "replay", str(bag), str(tmp_path / "out"), "--every", "4", *grid,
+                           "--goal", "5.5,-0.2", "--json"],
                           capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)

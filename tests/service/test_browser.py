@@ -139,7 +139,8 @@ def test_the_live_page_shows_a_map_built_in_the_test_and_follows_new_scans(brows
                     "unknown": (153, 153, 153)}
         assert expected["free"][1] > 100 > expected["free"][0]          # a green: free ground reads free
         # Where cell (i, j) must be drawn: rows go up the screen from the bottom (y up), columns to the right.
-        box = p.page.evaluate("(() => { const c = document.getElementById('layer-canvas'), r = c.getBoundingClientRect();"
+        box = p.page.evaluate("(() => { const c = document.getElementById('layer-canvas');"
+                              " const r = c.getBoundingClientRect();"
                               " return {left: r.left, top: r.top, width: c.width}; })()")
         rows, cols = m.grid["shape"]
         k = box["width"] / cols

@@ -94,8 +94,8 @@ def test_an_overlay_is_put_read_and_checked(app):
                        ({"pose": {"x": "1", "y": 2, "yaw": 0}}, "pose.x")):
         r = app.request("PUT", f"/v1/maps/{map_id}/overlay", json=bad, headers=JSON)
         assert r.status_code == 422 and r.json()["error"]["field"] == field, (bad, r.text)
-    r = app.request("PUT", f"/v1/maps/{map_id}/overlay", content=b"{not json", headers={**JSON,
-                                                                                       "Content-Type": "application/json"})
+    r = app.request("PUT", f"/v1/maps/{map_id}/overlay", content=b"{not json",
+                    headers={**JSON, "Content-Type": "application/json"})
     assert r.status_code == 400 and r.json()["error"]["code"] == "undecodable"
     assert app.get(f"/v1/maps/{map_id}/overlay", headers=JSON).json()["revision"] == 2    # bad bodies change nothing
     assert app.request("DELETE", f"/v1/maps/{map_id}").status_code == 204
