@@ -277,3 +277,9 @@ def test_replay_through_a_server_writes_the_same_bag_and_posts_the_overlay(tmp_p
     assert overlay["revision"] == 9 and overlay["pose"]["x"] == pytest.approx(last[0, 3])
     assert np.allclose(overlay["plan"]["waypoints"], local.plan.waypoints)
     assert overlay["stamp"] == pytest.approx(_bag_stamp_s(0.7))
+
+
+def test_without_rosbags_the_command_says_which_extra_to_install(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "rosbags", None)              # `import rosbags` now raises ImportError
+    assert main([str(tmp_path / "in"), str(tmp_path / "out")]) == 2
+    assert "pip install 'sre[ros]'" in capsys.readouterr().err
