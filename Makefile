@@ -25,6 +25,7 @@ demo: $(STAMP)
 	$(BIN)/sre demo --out demo-output
 
 test: $(STAMP)
+	bash scripts/system-deps --browser
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
