@@ -12,8 +12,10 @@ Our exception hierarchy::
     ├── UnsupportedMediaTypeError     415 unsupported_media_type
     ├── InvalidRequestError           422 invalid         schema or value violation (a ValueError)
     ├── QueueFullError                429 queue_full      every worker busy and the queue full
+    │   └── MemoryFullError           429 memory_full     the memory budget is taken by running work
     ├── InternalServerError           500 internal        a bug on our side, never the client's input
     ├── NotReadyError                 503 not_ready       starting, warming up or shutting down
+    ├── WorkerLostError               503 worker_lost     the worker running this request died; retry
     ├── ServerTimeoutError            504 timeout         the analysis ran past ``request_timeout_s``
     ├── UnexpectedResponseError       (client) an answer that is not the contract's
     └── TransportError                (client) no answer: connection refused, reset, ...
@@ -34,7 +36,7 @@ from typing import Any, Mapping
 __all__ = [
     "APIError", "UndecodableBodyError", "UnauthorizedError", "NotFoundError", "MethodNotAllowedError",
     "PayloadTooLargeError", "UnsupportedMediaTypeError", "InvalidRequestError", "QueueFullError",
-    "InternalServerError", "NotReadyError", "ServerTimeoutError", "UnexpectedResponseError",
+    "MemoryFullError", "InternalServerError", "NotReadyError", "WorkerLostError", "ServerTimeoutError", "UnexpectedResponseError",
     "TransportError", "RequestTimeoutError", "ERROR_CODES", "error_from_body",
 ]
 
@@ -116,6 +118,16 @@ class QueueFullError(APIError):
     status, code = 429, "queue_full"
 
 
+class MemoryFullError(QueueFullError):
+    """The analyses running or waiting hold the server's memory budget: retry later (``Retry-After``).
+
+    A request that could never fit the budget, even alone, is a :class:`PayloadTooLargeError`
+    (``too_many_points``) instead.
+    """
+
+    status, code = 429, "memory_full"
+
+
 class InternalServerError(APIError):
     """An unexpected failure on the server's side (logged there); a bug to report."""
 
@@ -126,6 +138,13 @@ class NotReadyError(APIError):
     """The server is starting (workers warming up) or shutting down: retry later."""
 
     status, code = 503, "not_ready"
+
+
+class WorkerLostError(APIError):
+    """The worker process running this request died (killed by the OOM killer or a signal, a native
+    crash); a replacement is starting. Nothing of the request was kept: retry it (``Retry-After``)."""
+
+    status, code = 503, "worker_lost"
 
 
 class ServerTimeoutError(APIError):
@@ -156,8 +175,9 @@ _BY_CODE: dict[str, type[APIError]] = {
     "undecodable": UndecodableBodyError, "unauthorized": UnauthorizedError, "not_found": NotFoundError,
     "method_not_allowed": MethodNotAllowedError, "body_too_large": PayloadTooLargeError,
     "too_many_points": PayloadTooLargeError, "unsupported_media_type": UnsupportedMediaTypeError,
-    "invalid": InvalidRequestError, "queue_full": QueueFullError, "internal": InternalServerError,
-    "not_ready": NotReadyError, "timeout": ServerTimeoutError,
+    "invalid": InvalidRequestError, "queue_full": QueueFullError, "memory_full": MemoryFullError,
+    "internal": InternalServerError, "not_ready": NotReadyError, "worker_lost": WorkerLostError,
+    "timeout": ServerTimeoutError,
 }
 _BY_STATUS: dict[int, type[APIError]] = {
     400: UndecodableBodyError, 401: UnauthorizedError, 404: NotFoundError, 405: MethodNotAllowedError,

@@ -51,12 +51,12 @@ from sre.params import PARAM_DOCS
 from sre.robot import Mode
 
 from .codec import POINT_DTYPES, decode_array, decode_data, encode_array, plain
-from .errors import InvalidRequestError, PayloadTooLargeError
+from .errors import ERROR_CODES, InvalidRequestError, PayloadTooLargeError
 from .pointcloud2 import point_count, xyz_of
 
 __all__ = [
     "API_VERSION", "ArrayObject", "PointsArray", "PointField", "PointCloud2", "AnalyzeRequest",
-    "AnalyzeResponse", "ErrorBody", "ScanRequest", "parse_request", "check_layers", "build_response",
+    "AnalyzeResponse", "ErrorBody", "ScanRequest", "parse_request", "check_point_count", "check_layers", "build_response",
     "decode_response", "openapi_components",
 ]
 
@@ -231,8 +231,7 @@ class AnalyzeResponse(BaseModel):
 
 
 class ErrorDetail(BaseModel):
-    code: str = Field(description="undecodable, unauthorized, body_too_large, too_many_points, "
-                      "unsupported_media_type, invalid, queue_full, not_ready, timeout, internal")
+    code: str = Field(description="One of: " + ", ".join(ERROR_CODES) + " (api/errors.py).")
     message: str
     field: str | None = Field(None, description="The offending request key, dotted (e.g. pose.orientation).")
 
@@ -287,6 +286,14 @@ def _first_error(exc: ValidationError, obj: Any) -> InvalidRequestError:
     return InvalidRequestError(f"{where}{err['msg']}{more}", field=field)
 
 
+def check_point_count(n: int, max_points: int, *, field: str) -> None:
+    """:class:`PayloadTooLargeError` (``too_many_points``) if `n` > `max_points`; `field` is ``points`` or ``cloud``."""
+    if n > max_points:
+        what = "`points` has" if field == "points" else "the cloud has"
+        raise PayloadTooLargeError(f"{what} {n} points, more than the limit of {max_points}", field=field,
+                                   code="too_many_points")
+
+
 def parse_request(obj: Any, *, max_points: int) -> ScanRequest:
     """Validate a decoded body against :class:`AnalyzeRequest` and decode its points.
 
@@ -305,9 +312,7 @@ def parse_request(obj: Any, *, max_points: int) -> ScanRequest:
             n = point_count(obj["cloud"])
         except InvalidRequestError:
             n = 0
-        if n > max_points:
-            raise PayloadTooLargeError(f"the cloud has {n} points, more than the limit of {max_points}",
-                                       field="cloud", code="too_many_points")
+        check_point_count(n, max_points, field="cloud")
     try:
         req = AnalyzeRequest.model_validate(obj)
     except ValidationError as exc:
@@ -316,9 +321,7 @@ def parse_request(obj: Any, *, max_points: int) -> ScanRequest:
         shape = req.points.shape
         if len(shape) != 2 or shape[1] < 3:
             raise InvalidRequestError(f"`points.shape` must be [N, k >= 3], got {shape}", field="points.shape")
-        if shape[0] > max_points:
-            raise PayloadTooLargeError(f"`points` has {shape[0]} points, more than the limit of {max_points}",
-                                       field="points", code="too_many_points")
+        check_point_count(shape[0], max_points, field="points")
         points = decode_array({"dtype": req.points.dtype, "shape": shape, "data": req.points.data},
                               field="points", dtypes=POINT_DTYPES, ndim=2)
     else:

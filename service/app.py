@@ -1,9 +1,11 @@
 """The ASGI app: ``service.app:app``, built by :func:`create_app` from :class:`~service.settings.Settings`.
 
 ``create_app`` only wires: routers, error handlers, middleware (request metrics; CORS when
-origins are configured), the worker pool and the lifespan. On start-up the pool is created
-and every worker runs one small warm-up analysis in the background: ``/v1/health`` answers
-at once, ``/v1/ready`` (and ``/v1/analyze``) answer 503 until the warm-up is done.
+origins are configured), the supervised worker pool (:mod:`service.pool`) with its memory
+budget (:mod:`service.memory`) and the lifespan. On start-up the pool spawns its workers and
+each runs one small warm-up analysis in the background: ``/v1/health`` answers at once,
+``/v1/ready`` answers 503 (with the reason) until every worker is warm, and again whenever a
+worker is being replaced; ``/v1/analyze`` is served as soon as one worker is warm.
 """
 
 from __future__ import annotations
@@ -25,17 +27,15 @@ from api.schema import API_VERSION, openapi_components
 from .dependencies import get_settings
 from .errors import install_error_handlers
 from .metrics import Metrics
+from .memory import WORKER_IDLE_GUESS_BYTES, default_budget, memory_limit, read_status
 from .pool import WorkPool
 from .routers import analyze, health, metrics
 from .settings import Settings
 from .work import warm_up
 
-__all__ = ["create_app", "app", "WARM_UP_TIMEOUT_S"]
+__all__ = ["create_app", "app"]
 
 logger = logging.getLogger(__name__)
-
-WARM_UP_TIMEOUT_S = 180.0
-"""Longest start-up of the workers (spawning processes, importing numpy/scipy/open3d, one analysis)."""
 
 DESCRIPTION = f"""\
 Slope, roughness and empty-space (SRE) traversability analysis of one scan per request.
@@ -75,38 +75,39 @@ class RequestMetricsMiddleware:
             self.metrics.latency.labels(path).observe(time.perf_counter() - t0)
 
 
-async def _warm_up(app: FastAPI) -> None:
-    state = app.state
-    t0 = time.perf_counter()
-    try:
-        results = await asyncio.wait_for(state.pool.broadcast(warm_up), WARM_UP_TIMEOUT_S)
-    except asyncio.CancelledError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - reported through /v1/ready and the log, never swallowed
-        logger.exception("worker warm-up failed; the server stays not ready")
-        state.not_ready_reason = f"worker warm-up failed: {type(exc).__name__}: {exc}"
-        return
-    state.defaults = results[0]
-    state.ready = True
-    state.not_ready_reason = None
-    state.metrics.ready.set(1)
-    logger.info("ready: %d %s worker(s) warm in %.0f ms; try GET /%s/info or POST /%s/analyze (docs: /docs)",
-                state.pool.workers, state.pool.kind, (time.perf_counter() - t0) * 1e3, API_VERSION, API_VERSION)
+async def _announce_ready(app: FastAPI) -> None:
+    pool, t0 = app.state.pool, time.perf_counter()
+    if await pool.wait_ready(app.state.settings.worker_start_timeout_s * 2):
+        logger.info("ready: %d %s worker(s) warm in %.0f ms; try GET /%s/info or POST /%s/analyze (docs: /docs)",
+                    pool.workers, pool.kind, (time.perf_counter() - t0) * 1e3, API_VERSION, API_VERSION)
 
 
 @asynccontextmanager
 async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     state = app.state
+    state.server_idle_anon_bytes = read_status().get("RssAnon", 0)
     await state.pool.start()
-    task = asyncio.create_task(_warm_up(app))
+    task = asyncio.create_task(_announce_ready(app))
     try:
         yield
     finally:
-        state.ready = False
-        state.not_ready_reason = "the server is shutting down"
-        state.metrics.ready.set(0)
         task.cancel()
-        await state.pool.close()
+        await state.pool.close(grace_s=state.settings.shutdown_grace_s)
+
+
+def _memory_budget(settings: Settings, app: FastAPI) -> Any:
+    """The pool's budget: the setting (0 = none), else the default that follows the idle footprint."""
+    if settings.memory_budget_bytes is not None:
+        return settings.memory_budget_bytes or None
+    limit, source = memory_limit()
+    app.state.memory_limit = (limit, source)
+
+    def idle() -> int:
+        pool = app.state.pool
+        workers = 0 if pool.kind == "thread" else sum(b or WORKER_IDLE_GUESS_BYTES for b in pool.idle_anon_per_worker)
+        return getattr(app.state, "server_idle_anon_bytes", 0) + workers
+
+    return default_budget(limit, source, idle)
 
 
 def _openapi(app: FastAPI) -> dict[str, Any]:
@@ -134,12 +135,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="SRE traversability service", version=sre.__version__, description=DESCRIPTION,
                   lifespan=_lifespan)
     app.state.settings = settings
-    app.state.pool = WorkPool(workers=settings.workers, queue_size=settings.queue_size,
-                              executor=settings.executor)
     app.state.metrics = Metrics()
-    app.state.ready = False
-    app.state.not_ready_reason = "the workers are warming up"
-    app.state.defaults = None
+    app.state.pool = WorkPool(workers=settings.workers, queue_size=settings.queue_size,
+                              executor=settings.executor, warm_up=warm_up,
+                              memory_budget_bytes=_memory_budget(settings, app),
+                              on_restart=lambda reason: app.state.metrics.restarts.labels(reason).inc(),
+                              start_timeout_s=settings.worker_start_timeout_s)
     app.dependency_overrides[get_settings] = lambda: settings
 
     app.include_router(analyze.router)

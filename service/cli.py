@@ -37,8 +37,8 @@ def serve(host: str | None = None, port: int | None = None, workers: int | None 
     settings = Settings(**overrides)
     app = create_app(settings)
     log_config = copy.deepcopy(LOGGING_CONFIG)   # uvicorn's format for our loggers too
-    log_config["loggers"]["service"] = {"handlers": ["default"], "level": settings.log_level.upper()
-                                        if settings.log_level != "trace" else "DEBUG", "propagate": False}
+    log_config["loggers"]["service"] = {"handlers": ["default"], "level": settings.log_level.upper(),
+                                        "propagate": False}
     uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level, log_config=log_config,
                 timeout_graceful_shutdown=int(settings.request_timeout_s + GRACEFUL_SHUTDOWN_MARGIN_S),
                 server_header=False)
@@ -53,7 +53,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="analyses run at once (SRE_WORKERS; default the CPU count, at most 8)")
     p.add_argument("--executor", choices=("process", "thread"), default=None,
                    help="worker kind (SRE_EXECUTOR; default process)")
-    p.add_argument("--log-level", default=None, choices=("critical", "error", "warning", "info", "debug", "trace"),
+    p.add_argument("--log-level", default=None, choices=("critical", "error", "warning", "info", "debug"),
                    help="log level (SRE_LOG_LEVEL; default info)")
     return p
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import hmac
 from functools import lru_cache
 from typing import Annotated
@@ -14,7 +15,8 @@ from .metrics import Metrics
 from .pool import WorkPool
 from .settings import Settings
 
-__all__ = ["get_settings", "get_pool", "get_metrics", "require_token", "SettingsDep", "PoolDep", "MetricsDep"]
+__all__ = ["get_settings", "get_pool", "get_metrics", "require_token", "SettingsDep", "PoolDep", "MetricsDep",
+           "CallerDep"]
 
 
 @lru_cache
@@ -36,13 +38,27 @@ PoolDep = Annotated[WorkPool, Depends(get_pool)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 
 
-def require_token(request: Request, settings: SettingsDep) -> None:
-    """401 unless auth is off or ``Authorization: Bearer <token>`` names a configured token."""
+def require_token(request: Request, settings: SettingsDep) -> str | None:
+    """401 unless auth is off or ``Authorization: Bearer <token>`` names a configured token.
+
+    Returns the caller's identity: the hex SHA-256 of its token (None when auth is off), so
+    that a resource can belong to the token that created it without the server keeping the
+    token itself anywhere but in its settings. Every configured token is compared, in
+    constant time (:func:`hmac.compare_digest`), whichever matches; the token is never logged.
+    """
     if not settings.auth_enabled:
-        return
+        return None
     scheme, _, token = (request.headers.get("authorization") or "").partition(" ")
     if scheme.lower() != "bearer" or not token.strip():
         raise UnauthorizedError("this server needs `Authorization: Bearer <token>`", field="authorization")
     given = token.strip().encode()
-    if not any(hmac.compare_digest(given, t.encode()) for t in settings.auth_tokens):
+    matched = False
+    for t in settings.auth_tokens:
+        matched |= hmac.compare_digest(given, t.encode())
+    if not matched:
         raise UnauthorizedError("the bearer token is not valid", field="authorization")
+    return hashlib.sha256(given).hexdigest()
+
+
+CallerDep = Annotated[str | None, Depends(require_token)]
+"""The caller's identity (see :func:`require_token`): ``caller: CallerDep`` in a handler's signature."""

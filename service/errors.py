@@ -11,13 +11,15 @@ anything else                               500     ``internal`` (logged: a bug 
 ==========================================  ======  =====================================
 
 The body is in the request's format (:func:`service.media.error_type`); 401 carries
-``WWW-Authenticate: Bearer``, 429 and 503 ``Retry-After``. Each answer counts in
-``sre_errors_total{code}``.
+``WWW-Authenticate: Bearer``, 405 ``Allow``, 429 and 503 ``Retry-After``. Each answer counts in
+``sre_errors_total{code}``. No body carries a path or a stack trace: a 500 says only the
+exception's class name (its traceback goes to the log).
 """
 
 from __future__ import annotations
 
 import logging
+from typing import Mapping
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -37,9 +39,9 @@ RETRY_AFTER_S = 1
 """``Retry-After`` of 429 and 503 answers [s]."""
 
 
-def error_response(request: Request, err: APIError) -> Response:
-    """The answer for an :class:`APIError` (also counts it)."""
-    headers: dict[str, str] = {}
+def error_response(request: Request, err: APIError, headers: Mapping[str, str] | None = None) -> Response:
+    """The answer for an :class:`APIError` (also counts it); `headers` are added (e.g. a 405's ``Allow``)."""
+    headers = dict(headers or {})
     if err.status == 401:
         headers["WWW-Authenticate"] = 'Bearer realm="sre"'
     if err.status in (429, 503):
@@ -77,7 +79,7 @@ async def _http_error(request: Request, exc: Exception) -> Response:
     cls = {404: NotFoundError, 405: MethodNotAllowedError}.get(exc.status_code)
     err = cls(str(exc.detail)) if cls else APIError(str(exc.detail), status=exc.status_code,
                                                      code=f"http_{exc.status_code}")
-    return error_response(request, err)
+    return error_response(request, err, headers=exc.headers)   # a 405 carries Allow (RFC 9110 §15.5.6)
 
 
 async def _unexpected(request: Request, exc: Exception) -> Response:

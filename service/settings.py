@@ -11,10 +11,19 @@ variable                  default                   meaning
 ``SRE_MAX_BODY_BYTES``    ``67108864`` (64 MiB)     largest request body; beyond: 413 ``body_too_large``
 ``SRE_MAX_POINTS``        ``2000000``               largest scan (rows, or height*width of a cloud): 413
 ``SRE_MAX_ANSWER_BYTES``  ``134217728`` (128 MiB)   largest layers of one answer (grid x layers asked): 422
-``SRE_REQUEST_TIMEOUT_S`` ``60``                    longest wait for a worker plus the analysis: 504
+``SRE_REQUEST_TIMEOUT_S`` ``60``                    longest wait for a worker plus the analysis: 504 (the
+                                                    worker is killed and replaced)
+``SRE_MEMORY_BUDGET_BYTES`` (auto)                  memory running + waiting analyses may reserve (their
+                                                    estimates); beyond: 429 ``memory_full``, a request that
+                                                    never fits: 413. Auto: 0.8 x the cgroup limit (else 0.5 x
+                                                    the host's memory) minus the idle server and workers;
+                                                    0 = no memory admission
+``SRE_SHUTDOWN_GRACE_S``  ``10``                    on shutdown, running jobs get this long, then SIGKILL
+``SRE_WORKER_START_TIMEOUT_S`` ``120``              longest start of one worker (spawn, imports, warm-up)
 ``SRE_AUTH_TOKENS``       (empty: auth off)         bearer tokens, comma-separated or a JSON list
 ``SRE_CORS_ORIGINS``      (empty: CORS off)         allowed browser origins, comma-separated or a JSON list
-``SRE_LOG_LEVEL``         ``info``                  uvicorn and service log level
+``SRE_LOG_LEVEL``         ``info``                  uvicorn and service log level (no ``trace``: it would log
+                                                    request headers, bearer tokens included)
 ========================  ========================  ========================================================
 
 >>> Settings(workers=2, auth_tokens="a, b").auth_tokens
@@ -27,7 +36,7 @@ import json
 import os
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, PositiveFloat, PositiveInt, field_validator
+from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 __all__ = ["Settings", "DEFAULT_MAX_BODY_BYTES", "DEFAULT_MAX_POINTS", "DEFAULT_MAX_ANSWER_BYTES", "default_workers"]
@@ -73,9 +82,12 @@ class Settings(BaseSettings):
     max_points: PositiveInt = DEFAULT_MAX_POINTS
     max_answer_bytes: PositiveInt = DEFAULT_MAX_ANSWER_BYTES
     request_timeout_s: PositiveFloat = 60.0
+    memory_budget_bytes: NonNegativeInt | None = None
+    shutdown_grace_s: NonNegativeFloat = 10.0
+    worker_start_timeout_s: PositiveFloat = 120.0
     auth_tokens: Annotated[list[str], NoDecode] = Field(default_factory=list)
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
-    log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"
+    log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
 
     @field_validator("auth_tokens", "cors_origins", mode="before")
     @classmethod

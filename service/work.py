@@ -16,10 +16,14 @@ import numpy as np
 import sre
 from api import codec, schema
 from api.errors import InvalidRequestError
+from api.peek import peek_request
+from sre.errors import InvalidInputError
 from sre.layers import LAYER_UNITS, GridSpec, layer_names
 from sre.robot import RobotProfile
 
-__all__ = ["Job", "JobResult", "run_job", "warm_up", "WARM_UP_GRID"]
+from .memory import MODEL, MemoryModel
+
+__all__ = ["Job", "JobResult", "run_job", "warm_up", "WARM_UP_GRID", "estimate_job_bytes", "layer_bytes"]
 
 WARM_UP_GRID = {"size": [2.0, 2.0], "resolution": 0.2, "yaw_bins": 4}
 """A small grid for the warm-up analysis (imports and first-call costs, not a benchmark)."""
@@ -92,8 +96,45 @@ def layer_bytes(spec: GridSpec, names: list[str]) -> int:
     return total
 
 
+def _wire_bytes(nbytes: int, binary: bool) -> int:
+    return nbytes if binary else (nbytes + 2) // 3 * 4
+
+
+def estimate_job_bytes(body: bytes, media_type: str, response_type: str, *, max_points: int,
+                       model: MemoryModel = MODEL) -> tuple[int, int]:
+    """(raw points, estimated peak memory [bytes]) of answering `body`, read by :func:`api.peek.peek_request`.
+
+    Runs in the server process before the job is queued (microseconds: no array is decoded).
+    Keys the worker will reject anyway (a bad grid, robot or layer name) are estimated with
+    the defaults: such a job ends at validation, before the analysis.
+
+    Raises
+    ------
+    PayloadTooLargeError
+        More than `max_points` points (``too_many_points``, as :func:`api.schema.parse_request`).
+    """
+    shape = peek_request(body, media_type)
+    schema.check_point_count(shape.points, max_points, field=shape.field)
+    try:
+        spec = GridSpec.from_mapping(shape.grid if isinstance(shape.grid, dict) else None)
+    except (InvalidInputError, TypeError, ValueError):
+        spec = GridSpec()
+    try:
+        robot = RobotProfile.from_any(shape.robot)
+    except (InvalidInputError, TypeError, ValueError):
+        robot = RobotProfile.from_any(None)
+    names = layer_names(robot)
+    if isinstance(shape.layers, list) and all(isinstance(n, str) for n in shape.layers):
+        names = [n for n in shape.layers if n in names] or names
+    rows, cols = spec.shape
+    answer = _wire_bytes(layer_bytes(spec, names), response_type == codec.MSGPACK)
+    estimate = model.estimate(points=shape.points, cells=rows * cols, yaw_bins=spec.yaw_bins,
+                              modes=len(robot.modes), body_bytes=len(body), answer_bytes=answer)
+    return shape.points, estimate
+
+
 def _check_answer_size(nbytes: int, binary: bool, limit: int, grid_given: bool) -> None:
-    wire = nbytes if binary else (nbytes + 2) // 3 * 4
+    wire = _wire_bytes(nbytes, binary)
     if wire > limit:
         raise InvalidRequestError(
             f"the layers asked for take {wire} bytes, more than this server's limit of {limit}; ask for fewer "

@@ -11,7 +11,8 @@ from sre.errors import InvalidPoseError
 
 ALL = [errors.UndecodableBodyError, errors.UnauthorizedError, errors.NotFoundError, errors.MethodNotAllowedError,
        errors.PayloadTooLargeError, errors.UnsupportedMediaTypeError, errors.InvalidRequestError,
-       errors.QueueFullError, errors.InternalServerError, errors.NotReadyError, errors.ServerTimeoutError]
+       errors.QueueFullError, errors.MemoryFullError, errors.InternalServerError, errors.NotReadyError,
+       errors.WorkerLostError, errors.ServerTimeoutError]
 
 
 @pytest.mark.parametrize("cls", ALL)
@@ -47,3 +48,10 @@ def test_hierarchy():
     assert issubclass(errors.RequestTimeoutError, errors.TransportError)
     assert all(issubclass(c, errors.APIError) for c in ALL)
     assert "field='f'" in repr(errors.InvalidRequestError("m", field="f"))
+    assert issubclass(errors.MemoryFullError, errors.QueueFullError)   # a client that retries 429s retries both
+
+
+def test_every_class_with_a_code_is_in_error_codes():
+    codes = {c.code: c.status for c in ALL}
+    assert codes.items() <= errors.ERROR_CODES.items()
+    assert errors.ERROR_CODES["worker_lost"] == 503 and errors.ERROR_CODES["memory_full"] == 429

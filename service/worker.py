@@ -1,0 +1,155 @@
+"""The worker process's side of :mod:`service.pool`: a loop that runs one job at a time from a pipe.
+
+A worker is a ``spawn``-ed Python process started by the pool with one end of a duplex pipe.
+It never outlives the server:
+
+- ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` (Linux): the kernel kills the worker when the thread
+  that spawned it (the server's event-loop thread) dies, SIGKILL included;
+- a watchdog thread polls ``os.getppid()`` once a second (any POSIX; covers a parent that
+  died before the prctl took effect);
+- end of file on the pipe (the server closed it, or died) ends the loop.
+
+It ignores SIGINT (a Ctrl-C in a terminal reaches the whole process group: the server decides
+when its workers stop) and keeps SIGTERM's default (terminate).
+
+Wire protocol (``multiprocessing.connection`` frames, pickle):
+
+- request: one frame, ``pickle((fn, args))``; the worker runs ``fn(*args)``;
+- reply: two frames, ``pickle(info)`` then ``pickle(result)``, where ``info`` is a dict with
+  ``ok`` (False: ``result`` is the exception), ``traceback`` (text, for errors), ``rss_bytes``
+  (the worker's resident set before the job), ``idle_anon_bytes`` (its anonymous memory then)
+  and ``peak_bytes`` (its peak resident set during the job above ``rss_bytes``, None where
+  the kernel cannot reset the peak).
+
+Between jobs the worker hands freed heap back to the system (glibc ``malloc_trim``), so that
+its idle memory is what the next job's estimate is added to.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import pickle
+import signal
+import sys
+import threading
+import time
+import traceback
+from typing import Any
+
+from .memory import read_status
+
+__all__ = ["main", "PARENT_POLL_S", "die_with_parent"]
+
+PARENT_POLL_S = 1.0
+"""How often the watchdog checks that the server still lives [s]."""
+_PR_SET_PDEATHSIG = 1
+_EXIT_ORPHANED = 70
+
+
+def die_with_parent(parent_pid: int) -> bool:
+    """Ask the kernel to SIGKILL this process when its parent dies; exit now if it already has.
+
+    Returns True where ``PR_SET_PDEATHSIG`` was set (Linux with a C library that has ``prctl``).
+    """
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:      # the parent died before the prctl: nobody would kill us
+        os._exit(_EXIT_ORPHANED)
+    return armed
+
+
+def _watch_parent(parent_pid: int) -> None:
+    while True:
+        time.sleep(PARENT_POLL_S)
+        if os.getppid() != parent_pid:
+            os._exit(_EXIT_ORPHANED)
+
+
+class _Memory:
+    """This process's resident memory from ``/proc/self`` (Linux); zeros elsewhere."""
+
+    def __init__(self) -> None:
+        self.can_reset_peak = True
+        name = ctypes.util.find_library("c")
+        try:
+            self._trim = ctypes.CDLL(name).malloc_trim if name else None
+        except (OSError, AttributeError):
+            self._trim = None
+
+    status = staticmethod(read_status)
+
+    def reset_peak(self) -> None:
+        """Reset VmHWM to the current RSS (``/proc/self/clear_refs`` = 5, Linux >= 4.0)."""
+        if not self.can_reset_peak:
+            return
+        try:
+            with open("/proc/self/clear_refs", "w") as f:
+                f.write("5")
+        except OSError:
+            self.can_reset_peak = False
+
+    def trim(self) -> None:
+        if self._trim is not None:
+            self._trim(0)
+
+
+def _run(data: bytes) -> tuple[bool, Any, str | None]:
+    try:
+        fn, args = pickle.loads(data)
+        return True, fn(*args), None
+    except BaseException as exc:  # noqa: BLE001 - every failure goes back to the server, which decides
+        return False, exc, traceback.format_exc()
+
+
+def _dump(ok: bool, value: Any, tb: str | None) -> tuple[bool, bytes, str | None]:
+    try:
+        return ok, pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL), tb
+    except Exception as exc:  # noqa: BLE001 - an unpicklable result or exception is reported as one
+        err = RuntimeError(f"the worker could not send its {'result' if ok else 'error'} back: "
+                           f"{type(exc).__name__}: {exc}")
+        return False, pickle.dumps(err), (tb or "") + traceback.format_exc()
+
+
+def serve(conn: Any) -> None:
+    """Answer jobs from `conn` until it closes."""
+    mem = _Memory()
+    while True:
+        mem.trim()
+        before = mem.status()
+        mem.reset_peak()
+        try:
+            data = conn.recv_bytes()
+        except (EOFError, OSError):
+            return
+        ok, value, tb = _run(data)
+        del data
+        ok, payload, tb = _dump(ok, value, tb)
+        del value
+        after = mem.status()
+        peak = after.get("VmHWM", 0) - before.get("VmRSS", 0) if mem.can_reset_peak and before else None
+        info = {"ok": ok, "traceback": tb, "rss_bytes": before.get("VmRSS", 0),
+                "idle_anon_bytes": before.get("RssAnon", 0), "peak_bytes": peak}
+        try:
+            conn.send_bytes(pickle.dumps(info))
+            conn.send_bytes(payload)
+        except OSError:
+            return
+        del payload
+
+
+def main(conn: Any, parent_pid: int) -> None:
+    """Entry point of a spawned worker (``multiprocessing.Process(target=main, args=(conn, os.getpid()))``)."""
+    die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="sre-parent-watchdog", daemon=True).start()
+    try:
+        serve(conn)
+    finally:
+        conn.close()
