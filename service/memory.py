@@ -5,12 +5,14 @@ beside these coefficients and refits them; BENCHMARKS.md has the table) gives th
 resident memory one ``POST /v1/analyze`` adds to the service, worker and server together:
 
     worker peak = BASE + PER_POINT * N + PER_CELL * cells + PER_FEASIBLE * cells * yaw_bins * modes
-                  + PER_BODY_BYTE * body_bytes + PER_ANSWER_BYTE * answer_bytes
+                  + PER_JSON_BYTE * json_body_bytes + PER_ANSWER_BYTE * answer_bytes
     server share = SERVER_COPIES * (body_bytes + answer_bytes)
 
 with N the scan's raw points, ``cells`` = rows x cols of the layer grid, ``modes`` the robot's
-locomotion modes, ``body_bytes`` the request body and ``answer_bytes`` the encoded layers asked
-for (base64 in JSON). The worker measures each job's real peak (:mod:`service.worker`); a job
+locomotion modes, ``body_bytes`` the request body (``json_body_bytes``: the same for a JSON
+body, 0 for msgpack: decoding JSON and its base64 costs more) and ``answer_bytes`` the encoded
+layers asked for (base64 in JSON). The server's share is its copies of the body (read, then
+pickled to the worker) and of the answer (unpickled, then sent). The worker measures each job's real peak (:mod:`service.worker`); a job
 that exceeds its estimate is logged and counted (``sre_memory_estimate_exceeded_total``).
 
 The budget (``SRE_MEMORY_BUDGET_BYTES``) is what running and waiting analyses may reserve
@@ -47,27 +49,33 @@ class MemoryModel:
     per_point: float
     per_cell: float
     per_feasible: float
-    per_body_byte: float
+    per_json_byte: float
     per_answer_byte: float
     server_copies: float
 
-    def worker_bytes(self, *, points: int, cells: int, yaw_bins: int, modes: int, body_bytes: int,
+    def worker_bytes(self, *, points: int, cells: int, yaw_bins: int, modes: int, json_body_bytes: int,
                      answer_bytes: int) -> float:
         return (self.base + self.per_point * points + self.per_cell * cells
-                + self.per_feasible * cells * yaw_bins * modes + self.per_body_byte * body_bytes
+                + self.per_feasible * cells * yaw_bins * modes + self.per_json_byte * json_body_bytes
                 + self.per_answer_byte * answer_bytes)
 
-    def estimate(self, *, points: int, cells: int, yaw_bins: int, modes: int, body_bytes: int,
+    def estimate(self, *, points: int, cells: int, yaw_bins: int, modes: int, body_bytes: int, json_body: bool,
                  answer_bytes: int) -> int:
-        """Worker peak plus the server's copies of the body and the answer [bytes]."""
+        """Worker peak plus the server's copies of the body and the answer [bytes].
+
+        >>> MODEL.estimate(points=0, cells=0, yaw_bins=16, modes=2, body_bytes=0, json_body=False,
+        ...                answer_bytes=0) == MODEL.base
+        True
+        """
         worker = self.worker_bytes(points=points, cells=cells, yaw_bins=yaw_bins, modes=modes,
-                                   body_bytes=body_bytes, answer_bytes=answer_bytes)
+                                   json_body_bytes=body_bytes if json_body else 0, answer_bytes=answer_bytes)
         return int(worker + self.server_copies * (body_bytes + answer_bytes))
 
 
-MODEL = MemoryModel(base=40e6, per_point=1600.0, per_cell=400.0, per_feasible=2.0, per_body_byte=2.0,
+MODEL = MemoryModel(base=32e6, per_point=1750.0, per_cell=120.0, per_feasible=3.5, per_json_byte=5.5,
                     per_answer_byte=3.0, server_copies=2.0)
-"""Coefficients measured by ``tests/bench/bench_memory.py`` (provisional until the bench refits them)."""
+"""The bench's tightest upper bound over 13 cases (30k to 1M points, 10^4 to 10^6 cells, msgpack and JSON;
+2026-12-15, 2-core VM) times 1.25, rounded up; measured / model was 0.35 to 0.88 with the values before it."""
 
 
 def read_status(path: str = "/proc/self/status") -> dict[str, int]:

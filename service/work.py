@@ -129,7 +129,8 @@ def estimate_job_bytes(body: bytes, media_type: str, response_type: str, *, max_
     rows, cols = spec.shape
     answer = _wire_bytes(layer_bytes(spec, names), response_type == codec.MSGPACK)
     estimate = model.estimate(points=shape.points, cells=rows * cols, yaw_bins=spec.yaw_bins,
-                              modes=len(robot.modes), body_bytes=len(body), answer_bytes=answer)
+                              modes=len(robot.modes), body_bytes=len(body), json_body=media_type == codec.JSON,
+                              answer_bytes=answer)
     return shape.points, estimate
 
 
