@@ -3,9 +3,10 @@
 :func:`peek_request` walks the top level of a msgpack or JSON body and returns the point count
 (``points.shape[0]``, or ``cloud.height * cloud.width``), and the small keys that decide an
 analysis's memory (``grid``, ``robot``, ``layers``). It never copies or decodes an array's
-``data``: in msgpack a ``bin`` is skipped by its length header; in JSON a string is skipped with
-``bytes.find`` for its closing quote (base64 holds no quote or backslash), so a 64 MiB body
-takes well under a millisecond. Only values of at most :data:`SMALL_VALUE_BYTES` are decoded.
+``data``: in msgpack a ``bin`` is skipped by its length header (tens of microseconds for a
+48 MB body); in JSON a string is skipped with ``bytes.find`` for its closing quote (base64
+holds no quote or backslash: about 6 ms for a 64 MB body on the 2-core development machine).
+Only values of at most :data:`SMALL_VALUE_BYTES` are decoded.
 
 It validates nothing: a body that the real decoder (:func:`api.codec.loads` and
 :func:`api.schema.parse_request`) would reject may peek as anything, and one whose top level it

@@ -49,16 +49,47 @@ def _stop(proc: subprocess.Popen) -> None:
         pass
 
 
+def children_of(pid: int) -> list[int]:
+    """Pids whose parent is `pid` (from /proc), zombies excluded."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z" and int(fields[1]) == pid:
+            out.append(int(entry))
+    return sorted(out)
+
+
+def alive(pid: int) -> bool:
+    """True while `pid` runs (a zombie counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 @contextmanager
-def running_server(*, wait_ready: bool = True, **settings: object) -> Iterator[Server]:
-    """A server with ``SRE_<NAME>`` = value for each keyword; ready (warm) when yielded unless not `wait_ready`."""
+def running_server(*, wait_ready: bool = True, module: str = "service", allow_tracebacks: bool = False,
+                   extra_env: dict[str, str] | None = None, **settings: object) -> Iterator[Server]:
+    """A server with ``SRE_<NAME>`` = value for each keyword; ready (warm) when yielded unless not `wait_ready`.
+
+    `module` is run with ``python -m`` (a launcher of the tests may wrap the app); the log may
+    hold a traceback only with `allow_tracebacks` (a test that makes a worker fail on purpose).
+    """
     env = {k: v for k, v in os.environ.items() if not k.startswith("SRE_")}
     env.update({f"SRE_{k.upper()}": str(v) for k, v in settings.items()})
+    env.update(extra_env or {})
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     with tempfile.TemporaryDirectory(prefix="sre-test-server-") as tmp:
         log_path = Path(tmp) / "server.log"
         with open(log_path, "wb") as log:
-            proc = subprocess.Popen([sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", "0"],
+            proc = subprocess.Popen([sys.executable, "-m", module, "--host", "127.0.0.1", "--port", "0"],
                                     cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                     start_new_session=True)
         try:
@@ -86,4 +117,5 @@ def running_server(*, wait_ready: bool = True, **settings: object) -> Iterator[S
             _stop(proc)
         text = log_path.read_text(errors="replace")
         # Nothing a test client sent may crash a handler (a 500 would log a traceback).
-        assert "Traceback" not in text and '" 500 ' not in text, text[-5000:]
+        assert '" 500 ' not in text, text[-5000:]
+        assert allow_tracebacks or "Traceback" not in text, text[-5000:]
