@@ -47,8 +47,11 @@ from pydantic import (
     model_validator,
 )
 
-from sre.params import PARAM_DOCS
+from sre.layers import MAX_CELLS, GridSpec
+from sre.params import PARAM_DOCS, Params
 from sre.robot import Mode
+
+from ._schema_bounds import field_schemas
 
 from .codec import POINT_DTYPES, decode_array, decode_data, encode_array, plain
 from .errors import ERROR_CODES, InvalidRequestError, PayloadTooLargeError
@@ -75,6 +78,14 @@ WireBytes = Annotated[bytes, BeforeValidator(_data), WithJsonSchema(
 _STRICT = ConfigDict(extra="forbid", strict=True)
 
 
+def _integral(value: Any) -> Any:
+    """An integral float (3.0) as an int: JSON Schema's ``integer`` accepts it, and so does the server."""
+    return int(value) if isinstance(value, float) and value.is_integer() else value
+
+
+IntLike = Annotated[int, BeforeValidator(_integral)]
+
+
 class ArrayObject(BaseModel):
     """An n-d array: ``dtype`` (numpy type string), ``shape`` (C order) and ``data``."""
 
@@ -85,10 +96,33 @@ class ArrayObject(BaseModel):
     data: WireBytes
 
 
+_POINTS_SHAPE_SCHEMA = {
+    "type": "array", "minItems": 2, "maxItems": 2, "items": {"type": "integer", "minimum": 0},
+    "prefixItems": [{"type": "integer", "minimum": 1, "description": "N, the number of points"},
+                    {"type": "integer", "minimum": 3, "description": "k >= 3 columns: x, y, z, then any"}],
+    "description": "[N, k]: N points of k >= 3 columns. `data` must then hold exactly N * k * itemsize bytes "
+                   "(itemsize 4 for '<f4', 8 for '<f8'), which JSON Schema cannot express.",
+    "examples": [[2, 3]]}
+
+
 class PointsArray(ArrayObject):
-    """The scan: (N, k >= 3) x, y, z [m] (extra columns ignored) in the sensor frame."""
+    """The scan: (N, k >= 3) x, y, z [m] (extra columns ignored) in the sensor frame.
+
+    ``len(data)`` must be ``N * k * itemsize`` bytes (before base64): a rule between fields that
+    JSON Schema cannot state, so it is in the descriptions and checked by the server (422).
+    """
 
     dtype: Literal["<f4", "<f8"] = Field(description="'<f4' or '<f8' (little-endian float).")
+    shape: Annotated[list[Annotated[IntLike, Field(ge=0)]], WithJsonSchema(_POINTS_SHAPE_SCHEMA)]
+    data: Annotated[bytes, BeforeValidator(_data), WithJsonSchema(
+        {"type": "string", "format": "byte",
+         "description": "N * k * itemsize raw little-endian C-order bytes (row-major: x, y, z, ... of point 0 "
+                        "first): a msgpack bin in msgpack, base64 (RFC 4648) in JSON."})]
+
+
+UINT32_MAX = 2**32 - 1
+"""PointCloud2's sizes and offsets are uint32 in ROS; so they are here."""
+Uint32 = Annotated[IntLike, Field(ge=0, le=UINT32_MAX)]
 
 
 class PointField(BaseModel):
@@ -96,10 +130,14 @@ class PointField(BaseModel):
 
     model_config = _STRICT
     name: str
-    offset: NonNegativeInt = Field(description="Byte offset within a point.")
-    datatype: Literal[1, 2, 3, 4, 5, 6, 7, 8] = Field(
+    offset: Uint32 = Field(description="Byte offset within a point; offset + size must fit in point_step.")
+    datatype: Annotated[Literal[1, 2, 3, 4, 5, 6, 7, 8], BeforeValidator(_integral)] = Field(
         description="INT8=1, UINT8=2, INT16=3, UINT16=4, INT32=5, UINT32=6, FLOAT32=7, FLOAT64=8.")
-    count: int = Field(1, ge=1)
+    count: IntLike = Field(1, ge=1, le=UINT32_MAX)
+
+
+_XYZ_FIELDS = {"allOf": [{"contains": {"type": "object", "required": ["name"], "properties": {"name": {"const": c}}}}
+                         for c in "xyz"]}
 
 
 class PointCloud2(BaseModel):
@@ -107,12 +145,14 @@ class PointCloud2(BaseModel):
 
     model_config = _STRICT
     header: dict[str, Any] | None = Field(None, description="Ignored; use the request's stamp and frame_id.")
-    height: NonNegativeInt
-    width: NonNegativeInt
-    fields: list[PointField] = Field(description="Must include x, y and z (FLOAT32 or FLOAT64 or integers).")
+    height: Annotated[Uint32, Field(ge=1)]
+    width: Annotated[Uint32, Field(ge=1)]
+    fields: list[PointField] = Field(description="Must include x, y and z (FLOAT32 or FLOAT64 or integers).",
+                                     json_schema_extra=_XYZ_FIELDS)
     is_bigendian: bool = False
-    point_step: int = Field(ge=1, description="Bytes per point (fields plus padding).")
-    row_step: NonNegativeInt = Field(description="Bytes per row, >= width * point_step.")
+    point_step: IntLike = Field(ge=1, le=UINT32_MAX, description="Bytes per point (fields plus padding).")
+    row_step: Uint32 = Field(description="Bytes per row, >= width * point_step; `data` holds height * row_step "
+                             "bytes.")
     data: WireBytes
     is_dense: bool = False
 
@@ -135,49 +175,87 @@ def _pose_schema() -> dict[str, Any]:
 
 
 def _mode_schema() -> dict[str, Any]:
-    props: dict[str, Any] = {"name": {"type": "string"},
-                             "size": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
-                                      "description": "length, width, height [m]; centred in x, y, from z = 0"},
-                             "extents_min": {"type": "array", "items": {"type": "number"}, "minItems": 3,
-                                             "maxItems": 3, "description": "body min corner, base frame [m]"},
-                             "extents_max": {"type": "array", "items": {"type": "number"}, "minItems": 3,
-                                             "maxItems": 3, "description": "body max corner, base frame [m]"}}
+    vec3 = lambda what, **kw: {"type": "array", "items": {"type": "number", **kw},  # noqa: E731
+                               "minItems": 3, "maxItems": 3, "description": what}
+    props: dict[str, Any] = {"name": {"type": "string", "minLength": 1, "pattern": "^[^/]*$",
+                                      "description": "Unique within the robot; no '/' (it names layers)."},
+                             "size": vec3("length, width, height [m]; centred in x, y, from z = 0",
+                                          exclusiveMinimum=0),
+                             "extents_min": vec3("body min corner, base frame [m]"),
+                             "extents_max": vec3("body max corner, base frame [m]; > extents_min on every axis")}
+    limits = field_schemas(lambda **kw: Mode(**{"name": "m", "extents_min": (-1.0, -1.0, 0.0),
+                                                "extents_max": (1.0, 1.0, 1.0), **kw}), Mode,
+                           skip=("name", "extents_min", "extents_max"))
     for f in dataclasses.fields(Mode):
         if f.name not in props:
-            props[f.name] = {"type": "number", "default": f.default}
-    return {"type": "object", "additionalProperties": False, "required": ["name"], "properties": props}
+            props[f.name] = {**limits[f.name], "default": f.default}
+    extents = [{"required": ["extents_min"]}, {"required": ["extents_max"]}]
+    return {"type": "object", "additionalProperties": False, "required": ["name"], "properties": props,
+            "oneOf": [{"required": ["size"], "not": {"anyOf": extents}},
+                      {"required": ["extents_min", "extents_max"], "not": {"required": ["size"]}}]}
 
 
 def _params_schema() -> dict[str, Any]:
+    bounds = field_schemas(lambda **kw: Params(**kw), Params)
     props = {}
     for name, d in PARAM_DOCS.items():
         unit = f" [{d['unit']}]" if d["unit"] else ""
-        props[name] = {"description": f"{d['doc']}{unit} ({d['spec']})", "default": d["default"]}
+        props[name] = {**bounds.get(name, {}), "description": f"{d['doc']}{unit} ({d['spec']})",
+                       "default": d["default"]}
     return {"type": "object", "additionalProperties": False, "properties": props,
-            "description": "Analysis parameters by name; unknown names are a 422."}
+            "description": "Analysis parameters by name; unknown names are a 422. Rules between two parameters "
+                           "(r_min < r_max; fov_deg + head_tilt_range_deg < 180 unless h_box is set) are checked "
+                           "by the server."}
 
 
-_GRID_SCHEMA = {"type": "object", "description": "Layer grid: size [x, y] [m] (or size_x, size_y), resolution "
-                "[m], yaw_bins, and the thresholds GET /v1/info lists under defaults.grid.",
-                "properties": {"size": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
-                               "resolution": {"type": "number"}, "yaw_bins": {"type": "integer"}}}
+def _grid_schema() -> dict[str, Any]:
+    props = field_schemas(lambda **kw: GridSpec.from_mapping(kw), GridSpec)
+    size = {"type": "array", "items": {"type": "number", "exclusiveMinimum": 0}, "minItems": 2, "maxItems": 2,
+            "description": "[x, y] side lengths [m] (or one number: a square)"}
+    props["size"] = {"oneOf": [size, {"type": "number", "exclusiveMinimum": 0}]}
+    return {"type": "object", "additionalProperties": False, "properties": props,
+            "description": "Layer grid: size [x, y] [m] (or size_x, size_y), resolution [m], yaw_bins, and the "
+                           "thresholds GET /v1/info lists under defaults.grid. The server also checks: at most "
+                           f"{MAX_CELLS} cells, clearance_gap < max_clearance, sample_spacing within "
+                           "[resolution/8, resolution]."}
+
 
 Pose = Annotated[dict[str, Any] | list[list[float]], WithJsonSchema(_pose_schema())]
 Robot = Annotated[dict[str, Any] | list[dict[str, Any]], WithJsonSchema(
     {"description": "Locomotion modes in order of preference; default the paper's humanoid (walk, crawl).",
-     "oneOf": [{"type": "object", "properties": {"modes": {"type": "array", "items": _mode_schema()}}},
-               {"type": "array", "items": _mode_schema()}]})]
-Params = Annotated[dict[str, Any], WithJsonSchema(_params_schema())]
+     "oneOf": [{"type": "object", "additionalProperties": False, "required": ["modes"],
+                "properties": {"modes": {"type": "array", "items": _mode_schema(), "minItems": 1}}},
+               {"type": "array", "items": _mode_schema(), "minItems": 1}]})]
+def _integer_keys(schema: Mapping[str, Any]) -> frozenset[str]:
+    return frozenset(k for k, v in schema["properties"].items() if v.get("type") in ("integer", ["integer", "null"]))
+
+
+_PARAMS_SCHEMA, _GRID_SCHEMA = _params_schema(), _grid_schema()
+_PARAMS_INTS, _GRID_INTS = _integer_keys(_PARAMS_SCHEMA), _integer_keys(_GRID_SCHEMA)
+
+
+def _integral_keys(obj: Mapping[str, Any] | None, keys: frozenset[str]) -> Mapping[str, Any] | None:
+    """`obj` with integral floats of integer-typed `keys` as ints (sre checks for int)."""
+    if obj is None or not any(isinstance(obj.get(k), float) for k in keys):
+        return obj
+    return {k: _integral(v) if k in keys else v for k, v in obj.items()}
+
+
+Params = Annotated[dict[str, Any], WithJsonSchema(_PARAMS_SCHEMA)]
 Grid = Annotated[dict[str, Any], WithJsonSchema(_GRID_SCHEMA)]
-Stamp = Annotated[float | int | dict[str, int], WithJsonSchema(
-    {"description": "Echoed: seconds (number) or {sec, nanosec}.",
-     "oneOf": [{"type": "number"}, {"type": "object", "additionalProperties": {"type": "integer"}}]})]
+_INT64 = {"ge": -2**63, "le": 2**63 - 1}
+Stamp = Annotated[float | int | dict[str, Annotated[IntLike, Field(**_INT64)]], WithJsonSchema(
+    {"description": "Echoed: seconds (number) or {sec, nanosec} (64-bit integers).",
+     "oneOf": [{"type": "number"}, {"type": "object", "additionalProperties": {
+         "type": "integer", "minimum": -2**63, "maximum": 2**63 - 1}}]})]
 
 
 class AnalyzeRequest(BaseModel):
     """Body of ``POST /v1/analyze``: one scan and how to analyse it."""
 
-    model_config = _STRICT
+    model_config = ConfigDict(extra="forbid", strict=True, json_schema_extra={"oneOf": [
+        {"required": ["points"], "properties": {"points": {"type": "object"}}},
+        {"required": ["cloud"], "properties": {"cloud": {"type": "object"}}}]})
     points: PointsArray | None = Field(None, description="Required unless `cloud` is given.")
     cloud: PointCloud2 | None = None
     pose: Pose | None = Field(None, description="T_world_base (the IMU's roll and pitch included).")
@@ -186,8 +264,9 @@ class AnalyzeRequest(BaseModel):
     robot: Robot | None = None
     params: Params | None = None
     grid: Grid | None = None
-    layers: list[str] | None = Field(None, description="Names of the layers to return (default all); "
-                                     "GET /v1/info lists them.")
+    layers: list[str] | None = Field(None, description="Names of the layers to return (default all), each once; "
+                                     "GET /v1/info lists them (feasible/<m>, cost/<m> follow the robot's modes).",
+                                     json_schema_extra={"uniqueItems": True})
     stamp: Stamp | None = None
     frame_id: str | None = Field(None, description="Name of the pose's (world) frame; default 'world'.")
 
@@ -331,7 +410,8 @@ def parse_request(obj: Any, *, max_points: int) -> ScanRequest:
         raise InvalidRequestError("`layers` has duplicate names", field="layers")
     direction = None if req.direction is None else float(req.direction)
     return ScanRequest(points=points, pose=req.pose, sensor_to_base=req.sensor_to_base, direction=direction,
-                       robot=req.robot, params=req.params, grid=req.grid,
+                       robot=req.robot, params=_integral_keys(req.params, _PARAMS_INTS),
+                       grid=_integral_keys(req.grid, _GRID_INTS),
                        layers=None if req.layers is None else tuple(req.layers), stamp=req.stamp,
                        frame_id=req.frame_id)
 
@@ -377,11 +457,22 @@ def decode_response(obj: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def openapi_components() -> dict[str, Any]:
-    """JSON schemas of the contract's models, for ``#/components/schemas``."""
+def openapi_components(max_points: int | None = None) -> dict[str, Any]:
+    """JSON schemas of the contract's models, for ``#/components/schemas``.
+
+    With `max_points` (a server's limit), the schema says it too: ``points.shape[0]`` and each of
+    ``cloud.height`` and ``cloud.width`` at most `max_points` (their product is checked by the server).
+    """
     from pydantic.json_schema import models_json_schema
 
     _, top = models_json_schema([(m, "validation") for m in (AnalyzeRequest, AnalyzeResponse, ErrorBody)],
                                 ref_template="#/components/schemas/{model}")
-    return top.get("$defs", {})
+    defs = top.get("$defs", {})
+    if max_points is not None:
+        defs["PointsArray"]["properties"]["shape"]["prefixItems"][0]["maximum"] = max_points
+        cloud = defs["PointCloud2"]["properties"]
+        for key in ("height", "width"):
+            cloud[key]["maximum"] = max_points
+        cloud["height"]["description"] = f"Rows; height * width must be at most {max_points} (this server's limit)."
+    return defs
 

@@ -114,7 +114,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
     if app.openapi_schema is None:
         schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
         components = schema.setdefault("components", {})
-        components.setdefault("schemas", {}).update(openapi_components())
+        components.setdefault("schemas", {}).update(openapi_components(app.state.settings.max_points))
         components["securitySchemes"] = {"bearer": {"type": "http", "scheme": "bearer",
                                                     "description": "Only when the server has SRE_AUTH_TOKENS."}}
         app.openapi_schema = schema

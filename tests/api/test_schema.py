@@ -49,7 +49,7 @@ def test_cloud_gives_float64_xyz():
     ({"points": codec.encode_array(np.zeros((4, 2), "<f4"), binary=True)}, "points.shape"),
     ({"points": codec.encode_array(np.zeros((4, 3), "<i4"), binary=True)}, "points.dtype"),
     ({"points": {"dtype": "<f4", "shape": [4, 3], "data": bytes(47)}}, "points.data"),
-    ({"points": {"dtype": "<f4", "shape": [4.0, 3], "data": bytes(48)}}, "points.shape.0"),
+    ({"points": {"dtype": "<f4", "shape": [4.5, 3], "data": bytes(48)}}, "points.shape.0"),
     ({"points": {"dtype": "<f4", "shape": [4, 3], "data": bytes(48), "x": 1}}, "points.x"),
     ({"cloud": {k: v for k, v in to_pointcloud2(PTS).items() if k != "width"}}, "cloud.width"),
     ({"cloud": {**to_pointcloud2(PTS), "fields": [{"name": "x", "offset": 0, "datatype": 11}]}},
@@ -103,3 +103,25 @@ def test_openapi_components_describe_the_wire():
             "frame_id"} == set(req)
     assert comps["PointsArray"]["properties"]["data"]["format"] == "byte"
     assert "voxel_size" in str(req["params"])
+
+
+def test_integral_floats_are_integers_as_in_json_schema():
+    req = schema.parse_request({"points": {"dtype": "<f4", "shape": [4.0, 3.0], "data": bytes(48)},
+                                "grid": {"yaw_bins": 8.0}, "params": {"threads": 1.0}}, max_points=10)
+    assert req.points.shape == (4, 3) and req.grid["yaw_bins"] == 8 and type(req.params["threads"]) is int
+
+
+def test_the_published_schema_states_the_servers_simple_rules():
+    comps = schema.openapi_components(max_points=1000)
+    shape = comps["PointsArray"]["properties"]["shape"]
+    assert shape["prefixItems"][0] == {"type": "integer", "minimum": 1, "maximum": 1000,
+                                       "description": "N, the number of points"}
+    assert shape["prefixItems"][1]["minimum"] == 3 and "N * k * itemsize" in shape["description"]
+    assert {"required": ["points"], "properties": {"points": {"type": "object"}}} in comps["AnalyzeRequest"]["oneOf"]
+    grid = comps["AnalyzeRequest"]["properties"]["grid"]["anyOf"][0]["properties"]
+    assert grid["yaw_bins"] == {"type": "integer", "minimum": 1, "maximum": 360}
+    assert grid["resolution"] == {"type": "number", "minimum": 0.01, "maximum": 10.0}
+    params = comps["AnalyzeRequest"]["properties"]["params"]["anyOf"][0]["properties"]
+    assert params["threads"]["maximum"] == 64 and params["voxel_mode"]["enum"] == ["centroid", "round"]
+    assert params["voxel_size"]["exclusiveMinimum"] == 0.0
+    assert comps["PointCloud2"]["properties"]["width"]["maximum"] == 1000
