@@ -59,11 +59,14 @@ def _type_schema(tp: Any) -> tuple[dict[str, Any], bool, bool]:
     return {}, False, False
 
 
-def field_schemas(make: Callable[..., Any], cls: type, skip: tuple[str, ...] = ()) -> dict[str, dict[str, Any]]:
+def field_schemas(make: Callable[..., Any], cls: type, skip: tuple[str, ...] = (),
+                  companions: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Any]]:
     """Field name -> JSON Schema (type, enum, null, minimum / exclusiveMinimum, maximum) of dataclass `cls`.
 
     `make(**{field: value})` builds an instance with one field changed (the others default) and
-    raises ValueError / TypeError on a bad value.
+    raises ValueError / TypeError on a bad value. `companions` gives, per field, other fields'
+    values to probe it with, where a rule between the two would hide its own bound (``r_max`` is
+    probed with ``r_min = 0``).
     """
     hints = typing.get_type_hints(cls)
     out: dict[str, dict[str, Any]] = {}
@@ -71,20 +74,22 @@ def field_schemas(make: Callable[..., Any], cls: type, skip: tuple[str, ...] = (
         if f.name in skip:
             continue
         schema, numeric, integer = _type_schema(hints[f.name])
+        extra = (companions or {}).get(f.name, {})
+        probe = (lambda **kw: make(**kw, **extra)) if extra else make  # noqa: E731
         if numeric:
             num = int if integer else float
-            if not _accepts(make, f.name, num(-_HUGE)):
+            if not _accepts(probe, f.name, num(-_HUGE)):
                 for lo in dict.fromkeys(num(c) for c in _LOW_CANDIDATES):
                     below, above = lo - _step(lo, integer), lo + _step(lo, integer)
-                    if _accepts(make, f.name, lo) and not _accepts(make, f.name, num(below)):
+                    if _accepts(probe, f.name, lo) and not _accepts(probe, f.name, num(below)):
                         schema["minimum"] = lo
                         break
-                    if not integer and not _accepts(make, f.name, lo) and _accepts(make, f.name, above):
+                    if not integer and not _accepts(probe, f.name, lo) and _accepts(probe, f.name, above):
                         schema["exclusiveMinimum"] = lo
                         break
-            if not _accepts(make, f.name, num(_HUGE)):
+            if not _accepts(probe, f.name, num(_HUGE)):
                 for hi in (num(c) for c in _HIGH_CANDIDATES):
-                    if _accepts(make, f.name, hi) and not _accepts(make, f.name, num(hi + _step(hi, integer))):
+                    if _accepts(probe, f.name, hi) and not _accepts(probe, f.name, num(hi + _step(hi, integer))):
                         schema["maximum"] = hi
                         break
         out[f.name] = schema

@@ -83,7 +83,9 @@ def _integral(value: Any) -> Any:
     return int(value) if isinstance(value, float) and value.is_integer() else value
 
 
-IntLike = Annotated[int, BeforeValidator(_integral)]
+def _int(ge: int, le: int | None = None) -> Any:
+    """An integer in [ge, le] that also accepts an integral float (the bounds appear in the JSON schema)."""
+    return Annotated[int, Field(ge=ge, le=le), BeforeValidator(_integral)]
 
 
 class ArrayObject(BaseModel):
@@ -113,7 +115,7 @@ class PointsArray(ArrayObject):
     """
 
     dtype: Literal["<f4", "<f8"] = Field(description="'<f4' or '<f8' (little-endian float).")
-    shape: Annotated[list[Annotated[IntLike, Field(ge=0)]], WithJsonSchema(_POINTS_SHAPE_SCHEMA)]
+    shape: Annotated[list[_int(0)], WithJsonSchema(_POINTS_SHAPE_SCHEMA)]
     data: Annotated[bytes, BeforeValidator(_data), WithJsonSchema(
         {"type": "string", "format": "byte",
          "description": "N * k * itemsize raw little-endian C-order bytes (row-major: x, y, z, ... of point 0 "
@@ -122,7 +124,7 @@ class PointsArray(ArrayObject):
 
 UINT32_MAX = 2**32 - 1
 """PointCloud2's sizes and offsets are uint32 in ROS; so they are here."""
-Uint32 = Annotated[IntLike, Field(ge=0, le=UINT32_MAX)]
+Uint32 = _int(0, UINT32_MAX)
 
 
 class PointField(BaseModel):
@@ -133,7 +135,7 @@ class PointField(BaseModel):
     offset: Uint32 = Field(description="Byte offset within a point; offset + size must fit in point_step.")
     datatype: Annotated[Literal[1, 2, 3, 4, 5, 6, 7, 8], BeforeValidator(_integral)] = Field(
         description="INT8=1, UINT8=2, INT16=3, UINT16=4, INT32=5, UINT32=6, FLOAT32=7, FLOAT64=8.")
-    count: IntLike = Field(1, ge=1, le=UINT32_MAX)
+    count: _int(1, UINT32_MAX) = 1
 
 
 _XYZ_FIELDS = {"allOf": [{"contains": {"type": "object", "required": ["name"], "properties": {"name": {"const": c}}}}
@@ -145,12 +147,12 @@ class PointCloud2(BaseModel):
 
     model_config = _STRICT
     header: dict[str, Any] | None = Field(None, description="Ignored; use the request's stamp and frame_id.")
-    height: Annotated[Uint32, Field(ge=1)]
-    width: Annotated[Uint32, Field(ge=1)]
+    height: _int(1, UINT32_MAX)
+    width: _int(1, UINT32_MAX)
     fields: list[PointField] = Field(description="Must include x, y and z (FLOAT32 or FLOAT64 or integers).",
                                      json_schema_extra=_XYZ_FIELDS)
     is_bigendian: bool = False
-    point_step: IntLike = Field(ge=1, le=UINT32_MAX, description="Bytes per point (fields plus padding).")
+    point_step: _int(1, UINT32_MAX) = Field(description="Bytes per point (fields plus padding).")
     row_step: Uint32 = Field(description="Bytes per row, >= width * point_step; `data` holds height * row_step "
                              "bytes.")
     data: WireBytes
@@ -196,7 +198,7 @@ def _mode_schema() -> dict[str, Any]:
 
 
 def _params_schema() -> dict[str, Any]:
-    bounds = field_schemas(lambda **kw: Params(**kw), Params)
+    bounds = field_schemas(lambda **kw: Params(**kw), Params, companions={"r_max": {"r_min": 0.0}})
     props = {}
     for name, d in PARAM_DOCS.items():
         unit = f" [{d['unit']}]" if d["unit"] else ""
@@ -208,12 +210,21 @@ def _params_schema() -> dict[str, Any]:
                            "by the server."}
 
 
+MAX_GRID_SIDE_M = MAX_CELLS * 10.0
+"""Longest grid side [m]: even at the coarsest resolution (10 m) a longer side exceeds sre's cell limit."""
+
+
 def _grid_schema() -> dict[str, Any]:
-    props = field_schemas(lambda **kw: GridSpec.from_mapping(kw), GridSpec)
-    size = {"type": "array", "items": {"type": "number", "exclusiveMinimum": 0}, "minItems": 2, "maxItems": 2,
+    props = field_schemas(lambda **kw: GridSpec.from_mapping(kw), GridSpec,
+                          companions={"max_clearance": {"clearance_gap": 0.0}})
+    side = {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_GRID_SIDE_M}
+    size = {"type": "array", "items": side, "minItems": 2, "maxItems": 2,
             "description": "[x, y] side lengths [m] (or one number: a square)"}
-    props["size"] = {"oneOf": [size, {"type": "number", "exclusiveMinimum": 0}]}
+    props["size"] = {"oneOf": [size, side]}
+    for key in ("size_x", "size_y"):
+        props[key] = {**props[key], "maximum": MAX_GRID_SIDE_M}
     return {"type": "object", "additionalProperties": False, "properties": props,
+            "not": {"required": ["size"], "anyOf": [{"required": ["size_x"]}, {"required": ["size_y"]}]},
             "description": "Layer grid: size [x, y] [m] (or size_x, size_y), resolution [m], yaw_bins, and the "
                            "thresholds GET /v1/info lists under defaults.grid. The server also checks: at most "
                            f"{MAX_CELLS} cells, clearance_gap < max_clearance, sample_spacing within "
@@ -243,8 +254,7 @@ def _integral_keys(obj: Mapping[str, Any] | None, keys: frozenset[str]) -> Mappi
 
 Params = Annotated[dict[str, Any], WithJsonSchema(_PARAMS_SCHEMA)]
 Grid = Annotated[dict[str, Any], WithJsonSchema(_GRID_SCHEMA)]
-_INT64 = {"ge": -2**63, "le": 2**63 - 1}
-Stamp = Annotated[float | int | dict[str, Annotated[IntLike, Field(**_INT64)]], WithJsonSchema(
+Stamp = Annotated[float | int | dict[str, _int(-2**63, 2**63 - 1)], WithJsonSchema(
     {"description": "Echoed: seconds (number) or {sec, nanosec} (64-bit integers).",
      "oneOf": [{"type": "number"}, {"type": "object", "additionalProperties": {
          "type": "integer", "minimum": -2**63, "maximum": 2**63 - 1}}]})]
@@ -365,6 +375,19 @@ def _first_error(exc: ValidationError, obj: Any) -> InvalidRequestError:
     return InvalidRequestError(f"{where}{err['msg']}{more}", field=field)
 
 
+def _check_grid_sides(grid: Mapping[str, Any] | None) -> None:
+    """Sides beyond :data:`MAX_GRID_SIDE_M` never fit sre's cell limit (and overflow its cell count): a 422 here."""
+    if not isinstance(grid, Mapping):
+        return
+    size = grid.get("size")
+    sides = [("size", v) for v in (size if isinstance(size, list) else [size])] if size is not None else []
+    sides += [(k, grid[k]) for k in ("size_x", "size_y") if k in grid]
+    for key, v in sides:
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and v > MAX_GRID_SIDE_M:
+            raise InvalidRequestError(f"`grid.{key}` must be at most {MAX_GRID_SIDE_M:g} m (sre's "
+                                      f"{MAX_CELLS} cells at 10 m resolution), got {v!r}", field=f"grid.{key}")
+
+
 def check_point_count(n: int, max_points: int, *, field: str) -> None:
     """:class:`PayloadTooLargeError` (``too_many_points``) if `n` > `max_points`; `field` is ``points`` or ``cloud``."""
     if n > max_points:
@@ -408,6 +431,7 @@ def parse_request(obj: Any, *, max_points: int) -> ScanRequest:
         points = xyz_of(req.cloud.model_dump(), max_points=max_points)
     if req.layers is not None and len(set(req.layers)) != len(req.layers):
         raise InvalidRequestError("`layers` has duplicate names", field="layers")
+    _check_grid_sides(req.grid)
     direction = None if req.direction is None else float(req.direction)
     return ScanRequest(points=points, pose=req.pose, sensor_to_base=req.sensor_to_base, direction=direction,
                        robot=req.robot, params=_integral_keys(req.params, _PARAMS_INTS),

@@ -15,7 +15,7 @@ import numpy as np
 
 import sre
 from api import codec, schema
-from api.errors import InvalidRequestError
+from api.errors import InvalidRequestError, PayloadTooLargeError
 from api.peek import peek_request
 from sre.errors import InvalidInputError
 from sre.layers import LAYER_UNITS, GridSpec, layer_names
@@ -53,7 +53,27 @@ class JobResult:
 
 
 def run_job(job: Job) -> JobResult:
-    """Answer one request. Raises :class:`api.errors.APIError` or :class:`sre.InvalidInputError` on bad input."""
+    """Answer one request. Raises :class:`api.errors.APIError` or :class:`sre.InvalidInputError` on bad input.
+
+    Extreme but finite values are the request's fault too, never a 500: an :class:`OverflowError`
+    (e.g. a parameter of 1e308) is a 422; an allocation that cannot be made (a MemoryError, or
+    numpy's "array is too big", e.g. a ``plane_cell`` of 1e-9 m) is a 413 ``too_many_points``.
+    """
+    try:
+        return _run_job(job)
+    except OverflowError as exc:
+        raise InvalidRequestError(f"a value of the request is too large to compute with ({exc}); use values "
+                                  "of a physical size") from exc
+    except (MemoryError, ValueError) as exc:
+        if isinstance(exc, ValueError) and (isinstance(exc, InvalidInputError) or "array is too big" not in str(exc)):
+            raise
+        raise PayloadTooLargeError(
+            "the analysis would need more memory than this server can give one request: send fewer points, a "
+            "smaller `grid`, or `params` of a physical size (e.g. `plane_cell`, `d_box`)", field="params",
+            code="too_many_points") from exc
+
+
+def _run_job(job: Job) -> JobResult:
     t0 = time.perf_counter()
     request = schema.parse_request(codec.loads(job.body, job.media_type), max_points=job.max_points)
     names = schema.check_layers(request.layers, layer_names(RobotProfile.from_any(request.robot)))
@@ -117,11 +137,11 @@ def estimate_job_bytes(body: bytes, media_type: str, response_type: str, *, max_
     schema.check_point_count(shape.points, max_points, field=shape.field)
     try:
         spec = GridSpec.from_mapping(shape.grid if isinstance(shape.grid, dict) else None)
-    except (InvalidInputError, TypeError, ValueError):
+    except (InvalidInputError, TypeError, ValueError, ArithmeticError):
         spec = GridSpec()
     try:
         robot = RobotProfile.from_any(shape.robot)
-    except (InvalidInputError, TypeError, ValueError):
+    except (InvalidInputError, TypeError, ValueError, ArithmeticError):
         robot = RobotProfile.from_any(None)
     names = layer_names(robot)
     if isinstance(shape.layers, list) and all(isinstance(n, str) for n in shape.layers):

@@ -8,7 +8,7 @@ import pytest
 
 import sre
 from api import codec
-from api.errors import InvalidRequestError
+from api.errors import APIError, InvalidRequestError
 from service.work import Job, layer_bytes, run_job, warm_up, warm_up_points
 from sre.layers import GridSpec, layer_names
 
@@ -42,3 +42,21 @@ def test_warm_up_lists_the_defaults():
     assert d["layers"] == layer_names(sre.default_robot())
     assert d["grid"]["resolution"] == 0.1 and d["robot"]["modes"][0]["name"] == "walk"
     assert np.isfinite(d["warm_up_ms"])
+
+
+@pytest.mark.parametrize("params, status, code", [({"plane_cell": 1e-9}, 413, "too_many_points"),
+                                                  ({"d_box": 1e12}, 413, "too_many_points")])
+def test_extreme_parameters_are_a_4xx_not_a_crash(params, status, code):
+    pts = np.random.default_rng(0).uniform(-5, 5, (500, 3))
+    pts[:, 2] = -1.7
+    body = msgpack.packb({"points": codec.encode_array(pts, binary=True), "params": params,
+                          "grid": {"size": [4.0, 4.0], "resolution": 0.2, "yaw_bins": 4}})
+    with pytest.raises(APIError) as exc:
+        run_job(Job(body, codec.MSGPACK, codec.MSGPACK, 10_000, 10**8, 0.0))
+    assert (exc.value.status, exc.value.code) == (status, code)
+
+
+def test_a_grid_side_beyond_any_cell_limit_is_a_422_before_sre_overflows():
+    body = msgpack.packb({"points": codec.encode_array(np.zeros((3, 3)), binary=True), "grid": {"size": [1e308, 1.0]}})
+    with pytest.raises(InvalidRequestError, match=r"`grid.size` must be at most 1e\+07 m"):
+        run_job(Job(body, codec.MSGPACK, codec.MSGPACK, 10, 10**8, 0.0))
