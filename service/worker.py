@@ -10,7 +10,8 @@ It never outlives the server:
 - end of file on the pipe (the server closed it, or died) ends the loop.
 
 It ignores SIGINT (a Ctrl-C in a terminal reaches the whole process group: the server decides
-when its workers stop) and keeps SIGTERM's default (terminate).
+when its workers stop), keeps SIGTERM's default (terminate), and runs at a lower priority
+(:data:`WORKER_NICE`) than the server.
 
 Wire protocol (``multiprocessing.connection`` frames, pickle):
 
@@ -44,6 +45,9 @@ __all__ = ["main", "PARENT_POLL_S", "die_with_parent"]
 
 PARENT_POLL_S = 1.0
 """How often the watchdog checks that the server still lives [s]."""
+WORKER_NICE = 5
+"""Added to a worker's nice value: when the CPUs are all taken, the server's event loop (health
+probes, 429s, reading bodies) runs before the analyses; with a free CPU it changes nothing."""
 _PR_SET_PDEATHSIG = 1
 _EXIT_ORPHANED = 70
 
@@ -148,6 +152,10 @@ def main(conn: Any, parent_pid: int) -> None:
     """Entry point of a spawned worker (``multiprocessing.Process(target=main, args=(conn, os.getpid()))``)."""
     die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        os.nice(WORKER_NICE)
+    except OSError:
+        pass
     threading.Thread(target=_watch_parent, args=(parent_pid,), name="sre-parent-watchdog", daemon=True).start()
     try:
         serve(conn)

@@ -1,0 +1,160 @@
+"""An asyncio load generator for a live server on loopback: unloaded latency, sustainable rate, overload.
+
+Three phases, each bounded in count and time:
+
+1. **unloaded**: one request at a time (`n` of them): the latency an admitted request would
+   have with nobody else around; its p99 is the reference;
+2. **sustainable**: `concurrency` = workers clients in a closed loop for `seconds`: the
+   completed analyses per second once every worker is busy;
+3. **overload**: an open loop at `factor` x the sustainable rate for `seconds` (requests sent on
+   schedule whatever the answers), while ``/v1/health`` is probed every 50 ms.
+
+Only loopback URLs are accepted (this tool must not send traffic anywhere else).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import ipaddress
+import statistics
+import time
+from dataclasses import dataclass, field
+from urllib.parse import urlsplit
+
+import httpx
+
+__all__ = ["LoadReport", "run_load", "percentile"]
+
+HEALTH_PERIOD_S = 0.05
+MSGPACK = {"Content-Type": "application/msgpack"}
+
+
+def percentile(values: list[float], q: float) -> float:
+    """The `q`-quantile (0..1) of `values`, nearest rank (no interpolation); NaN when empty."""
+    if not values:
+        return float("nan")
+    s = sorted(values)
+    return s[min(len(s) - 1, max(0, int(round(q * len(s) + 0.5)) - 1))]
+
+
+@dataclass
+class LoadReport:
+    unloaded_s: list[float] = field(default_factory=list)
+    sustainable_rps: float = 0.0
+    offered_rps: float = 0.0
+    overload_seconds: float = 0.0
+    statuses: collections.Counter[int] = field(default_factory=collections.Counter)
+    codes: collections.Counter[str] = field(default_factory=collections.Counter)
+    admitted_s: list[float] = field(default_factory=list)
+    health_s: list[float] = field(default_factory=list)
+    health_failures: int = 0
+
+    def summary(self) -> dict[str, float | int | dict[str, int]]:
+        """The figures, in seconds and requests per second."""
+        return {"unloaded_p50_s": round(statistics.median(self.unloaded_s), 4) if self.unloaded_s else None,
+                "unloaded_p99_s": round(percentile(self.unloaded_s, 0.99), 4),
+                "sustainable_rps": round(self.sustainable_rps, 2), "offered_rps": round(self.offered_rps, 2),
+                "overload_seconds": round(self.overload_seconds, 1),
+                "requests": sum(self.statuses.values()), "statuses": dict(sorted(self.statuses.items())),
+                "error_codes": dict(self.codes),
+                "admitted_p50_s": round(statistics.median(self.admitted_s), 4) if self.admitted_s else None,
+                "admitted_p99_s": round(percentile(self.admitted_s, 0.99), 4),
+                "admitted_p99_over_unloaded_p99": round(percentile(self.admitted_s, 0.99)
+                                                        / percentile(self.unloaded_s, 0.99), 2),
+                "health_probes": len(self.health_s), "health_failures": self.health_failures,
+                "health_p99_ms": round(percentile(self.health_s, 0.99) * 1e3, 1),
+                "health_max_ms": round(max(self.health_s) * 1e3, 1) if self.health_s else None}
+
+
+def _loopback(url: str) -> str:
+    host = urlsplit(url).hostname or ""
+    try:
+        ok = host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        ok = False
+    if not ok:
+        raise ValueError(f"refusing non-loopback URL {url!r}")
+    return url.rstrip("/")
+
+
+async def _post(client: httpx.AsyncClient, body: bytes) -> tuple[int, float, str | None]:
+    t0 = time.perf_counter()
+    r = await client.post("/v1/analyze", content=body, headers=MSGPACK)
+    dt = time.perf_counter() - t0
+    code = None
+    if r.status_code != 200:
+        try:
+            import msgpack
+
+            code = msgpack.unpackb(r.content)["error"]["code"]
+        except Exception:  # noqa: BLE001 - a body that is not ours is counted by its status alone
+            code = "?"
+    return r.status_code, dt, code
+
+
+async def _load(url: str, body: bytes, *, unloaded: int, concurrency: int, sustain_s: float, factor: float,
+                overload_s: float, timeout_s: float) -> LoadReport:
+    rep = LoadReport()
+    limits = httpx.Limits(max_connections=1000, max_keepalive_connections=100)
+    async with httpx.AsyncClient(base_url=url, timeout=httpx.Timeout(timeout_s, connect=5.0), limits=limits) as c:
+        for _ in range(unloaded):
+            status, dt, _ = await _post(c, body)
+            if status == 200:
+                rep.unloaded_s.append(dt)
+
+        done, t_end = 0, time.perf_counter() + sustain_s
+
+        async def closed_loop() -> None:
+            nonlocal done
+            while time.perf_counter() < t_end:
+                status, _, _ = await _post(c, body)
+                done += status == 200
+
+        t0 = time.perf_counter()
+        await asyncio.gather(*(closed_loop() for _ in range(concurrency)))
+        rep.sustainable_rps = done / (time.perf_counter() - t0)
+
+        rep.offered_rps = factor * rep.sustainable_rps
+        stop = asyncio.Event()
+
+        async def health() -> None:
+            while not stop.is_set():
+                t = time.perf_counter()
+                try:
+                    r = await c.get("/v1/health", timeout=5.0)
+                    rep.health_s.append(time.perf_counter() - t)
+                    rep.health_failures += r.status_code != 200
+                except httpx.HTTPError:
+                    rep.health_failures += 1
+                await asyncio.sleep(HEALTH_PERIOD_S)
+
+        async def one(at: float) -> None:
+            await asyncio.sleep(max(0.0, at - time.perf_counter()))
+            try:
+                status, dt, code = await _post(c, body)
+            except httpx.HTTPError as exc:
+                rep.statuses[-1] += 1
+                rep.codes[type(exc).__name__] += 1
+                return
+            rep.statuses[status] += 1
+            if status == 200:
+                rep.admitted_s.append(dt)
+            elif code:
+                rep.codes[code] += 1
+
+        prober = asyncio.create_task(health())
+        t0 = time.perf_counter()
+        n = int(rep.offered_rps * overload_s)
+        await asyncio.gather(*(one(t0 + i / rep.offered_rps) for i in range(n)))
+        rep.overload_seconds = time.perf_counter() - t0
+        stop.set()
+        await prober
+    return rep
+
+
+def run_load(url: str, body: bytes, *, unloaded: int = 20, concurrency: int = 2, sustain_s: float = 10.0,
+             factor: float = 4.0, overload_s: float = 30.0, timeout_s: float = 60.0) -> LoadReport:
+    """The three phases against `url` (loopback only) with the msgpack request `body`."""
+    return asyncio.run(_load(_loopback(url), body, unloaded=unloaded, concurrency=concurrency,
+                             sustain_s=sustain_s, factor=factor, overload_s=overload_s, timeout_s=timeout_s))
