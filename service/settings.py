@@ -7,9 +7,10 @@ variable                  default                   meaning
 ``SRE_PORT``              ``8000``                  port ``sre serve`` binds (0 = any free port)
 ``SRE_WORKERS``           CPU count (at most 8)     analyses run at once (worker processes or threads)
 ``SRE_EXECUTOR``          ``process``               ``process`` (spawned worker processes) or ``thread``
-``SRE_QUEUE_SIZE``        ``SRE_WORKERS``           requests that may wait for a worker; beyond: 429 (at most
-                                                    one waiting per worker keeps an admitted request's
-                                                    latency within about 2x an unloaded one)
+``SRE_QUEUE_SIZE``        half ``SRE_WORKERS``      requests that may wait for a worker; beyond: 429. One per
+                          (rounded up)              two workers: under overload an admitted request waits
+                                                    about half an analysis, so its latency stays within 2x
+                                                    of an unloaded one (BENCHMARKS.md)
 ``SRE_MAX_BODY_BYTES``    ``67108864`` (64 MiB)     largest request body; beyond: 413 ``body_too_large``
 ``SRE_MAX_POINTS``        ``2000000``               largest scan (rows, or height*width of a cloud): 413
 ``SRE_MAX_ANSWER_BYTES``  ``134217728`` (128 MiB)   largest layers of one answer (grid x layers asked): 422
@@ -80,7 +81,7 @@ class Settings(BaseSettings):
     port: int = Field(8000, ge=0, le=65535)
     workers: PositiveInt = Field(default_factory=default_workers)
     executor: Literal["process", "thread"] = "process"
-    queue_size: int = Field(-1, ge=-1, description="-1: as many as workers")
+    queue_size: int = Field(-1, ge=-1, description="-1: half the workers, rounded up")
     max_body_bytes: PositiveInt = DEFAULT_MAX_BODY_BYTES
     max_points: PositiveInt = DEFAULT_MAX_POINTS
     max_answer_bytes: PositiveInt = DEFAULT_MAX_ANSWER_BYTES
@@ -95,7 +96,7 @@ class Settings(BaseSettings):
     @model_validator(mode="after")
     def _queue_default(self) -> "Settings":
         if self.queue_size == -1:
-            object.__setattr__(self, "queue_size", self.workers)
+            object.__setattr__(self, "queue_size", (self.workers + 1) // 2)
         return self
 
     @field_validator("auth_tokens", "cors_origins", mode="before")

@@ -61,7 +61,7 @@ spec:
                 resourceFieldRef:
                   resource: limits.cpu
                   divisor: "1"
-            # SRE_QUEUE_SIZE: unset = one waiting request per worker (bounded latency under overload).
+            # SRE_QUEUE_SIZE: unset = one waiting request per two workers (bounded latency under overload).
             - name: SRE_REQUEST_TIMEOUT_S
               value: "60"
             - name: SRE_LOG_LEVEL

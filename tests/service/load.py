@@ -2,10 +2,12 @@
 
 Three phases, each bounded in count and time:
 
-1. **unloaded**: one request at a time (`n` of them): the latency an admitted request would
-   have with nobody else around; its p99 is the reference;
+1. **one at a time**: `n` requests, one after the other: the latency with nobody else around;
 2. **sustainable**: `concurrency` = workers clients in a closed loop for `seconds`: the
-   completed analyses per second once every worker is busy;
+   completed analyses per second once every worker is busy, and their latency (the
+   *unloaded* reference: every worker busy, nothing waiting, no request refused; on a machine
+   with as many cores as workers it includes the workers' competition for the CPUs, which the
+   one-at-a-time figure does not);
 3. **overload**: an open loop at `factor` x the sustainable rate for `seconds` (requests sent on
    schedule whatever the answers), while ``/v1/health`` is probed every 50 ms.
 
@@ -40,6 +42,7 @@ def percentile(values: list[float], q: float) -> float:
 
 @dataclass
 class LoadReport:
+    sequential_s: list[float] = field(default_factory=list)
     unloaded_s: list[float] = field(default_factory=list)
     sustainable_rps: float = 0.0
     offered_rps: float = 0.0
@@ -52,7 +55,9 @@ class LoadReport:
 
     def summary(self) -> dict[str, float | int | dict[str, int]]:
         """The figures, in seconds and requests per second."""
-        return {"unloaded_p50_s": round(statistics.median(self.unloaded_s), 4) if self.unloaded_s else None,
+        return {"sequential_p50_s": round(statistics.median(self.sequential_s), 4) if self.sequential_s else None,
+                "sequential_p99_s": round(percentile(self.sequential_s, 0.99), 4),
+                "unloaded_p50_s": round(statistics.median(self.unloaded_s), 4) if self.unloaded_s else None,
                 "unloaded_p99_s": round(percentile(self.unloaded_s, 0.99), 4),
                 "sustainable_rps": round(self.sustainable_rps, 2), "offered_rps": round(self.offered_rps, 2),
                 "overload_seconds": round(self.overload_seconds, 1),
@@ -62,6 +67,8 @@ class LoadReport:
                 "admitted_p99_s": round(percentile(self.admitted_s, 0.99), 4),
                 "admitted_p99_over_unloaded_p99": round(percentile(self.admitted_s, 0.99)
                                                         / percentile(self.unloaded_s, 0.99), 2),
+                "admitted_p99_over_sequential_p99": round(percentile(self.admitted_s, 0.99)
+                                                          / percentile(self.sequential_s, 0.99), 2),
                 "health_probes": len(self.health_s), "health_failures": self.health_failures,
                 "health_p99_ms": round(percentile(self.health_s, 0.99) * 1e3, 1),
                 "health_max_ms": round(max(self.health_s) * 1e3, 1) if self.health_s else None}
@@ -101,15 +108,17 @@ async def _load(url: str, body: bytes, *, unloaded: int, concurrency: int, susta
         for _ in range(unloaded):
             status, dt, _ = await _post(c, body)
             if status == 200:
-                rep.unloaded_s.append(dt)
+                rep.sequential_s.append(dt)
 
         done, t_end = 0, time.perf_counter() + sustain_s
 
         async def closed_loop() -> None:
             nonlocal done
             while time.perf_counter() < t_end:
-                status, _, _ = await _post(c, body)
+                status, dt, _ = await _post(c, body)
                 done += status == 200
+                if status == 200:
+                    rep.unloaded_s.append(dt)
 
         t0 = time.perf_counter()
         await asyncio.gather(*(closed_loop() for _ in range(concurrency)))

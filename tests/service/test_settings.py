@@ -20,11 +20,11 @@ def _clean_env(monkeypatch):
 
 def test_defaults_need_no_configuration():
     s = Settings()
-    assert (s.host, s.port, s.executor, s.queue_size) == ("127.0.0.1", 8000, "process", s.workers)
+    assert (s.host, s.port, s.executor, s.queue_size) == ("127.0.0.1", 8000, "process", (s.workers + 1) // 2)
     assert s.workers == default_workers() and 1 <= s.workers <= 8
     assert s.memory_budget_bytes is None and s.shutdown_grace_s == 10.0 and s.worker_start_timeout_s == 120.0
     assert s.max_body_bytes == DEFAULT_MAX_BODY_BYTES == 64 * 2**20 and s.max_points == 2_000_000
-    assert not s.auth_enabled and s.cors_origins == [] and s.capacity == 2 * s.workers
+    assert not s.auth_enabled and s.cors_origins == [] and s.capacity == s.workers + (s.workers + 1) // 2
 
 
 def test_environment_is_read_with_the_prefix(monkeypatch):
@@ -65,9 +65,10 @@ def test_serve_reports_bad_settings_without_starting(monkeypatch, capsys):
         main(["--workers", "many"])
 
 
-def test_the_queue_defaults_to_one_waiting_request_per_worker(monkeypatch):
+def test_the_queue_defaults_to_one_waiting_request_per_two_workers(monkeypatch):
     monkeypatch.setenv("SRE_WORKERS", "3")
-    assert Settings().queue_size == 3 and Settings(queue_size=0).queue_size == 0
+    assert Settings().queue_size == 2 and Settings(queue_size=0).queue_size == 0
+    assert Settings(workers=1).queue_size == 1 and Settings(workers=8).queue_size == 4
     monkeypatch.setenv("SRE_MEMORY_BUDGET_BYTES", "1000000")
     assert Settings().memory_budget_bytes == 1_000_000
 
