@@ -12,7 +12,9 @@ Errors are the classes of :mod:`api.errors`: an error answer raises the class of
 (:class:`~api.errors.InvalidRequestError` with ``.field`` for a 422,
 :class:`~api.errors.QueueFullError` for a 429, ...); a request without an answer raises
 :class:`~api.errors.TransportError` or :class:`~api.errors.RequestTimeoutError`, with the
-httpx exception as ``__cause__``. Nothing is retried automatically.
+httpx exception as ``__cause__``. Nothing is retried automatically: an error whose
+``retryable`` is True (429 ``queue_full`` / ``memory_full``, 503 ``not_ready`` / ``worker_lost``)
+may be sent again after the answer's ``Retry-After`` (1 s).
 """
 
 from __future__ import annotations

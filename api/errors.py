@@ -46,6 +46,9 @@ class APIError(Exception):
 
     status: int | None = None
     code: str = "error"
+    retryable: bool = False
+    """True for the answers a client should retry after ``Retry-After`` (429, 503): the server refused
+    or lost the request for its own state, not for anything in it."""
 
     def __init__(self, message: str, *, field: str | None = None, code: str | None = None,
                  status: int | None = None) -> None:
@@ -115,7 +118,7 @@ class InvalidRequestError(APIError, ValueError):
 class QueueFullError(APIError):
     """Every worker is busy and the wait queue is full: retry later (``Retry-After``)."""
 
-    status, code = 429, "queue_full"
+    status, code, retryable = 429, "queue_full", True
 
 
 class MemoryFullError(QueueFullError):
@@ -135,16 +138,16 @@ class InternalServerError(APIError):
 
 
 class NotReadyError(APIError):
-    """The server is starting (workers warming up) or shutting down: retry later."""
+    """The server is starting (workers warming up), replacing a worker or shutting down: retry later."""
 
-    status, code = 503, "not_ready"
+    status, code, retryable = 503, "not_ready", True
 
 
 class WorkerLostError(APIError):
     """The worker process running this request died (killed by the OOM killer or a signal, a native
     crash); a replacement is starting. Nothing of the request was kept: retry it (``Retry-After``)."""
 
-    status, code = 503, "worker_lost"
+    status, code, retryable = 503, "worker_lost", True
 
 
 class ServerTimeoutError(APIError):

@@ -55,3 +55,8 @@ def test_every_class_with_a_code_is_in_error_codes():
     codes = {c.code: c.status for c in ALL}
     assert codes.items() <= errors.ERROR_CODES.items()
     assert errors.ERROR_CODES["worker_lost"] == 503 and errors.ERROR_CODES["memory_full"] == 429
+
+
+def test_retryable_answers_are_429_and_503():
+    assert {c.code for c in ALL if c.retryable} == {"queue_full", "memory_full", "not_ready", "worker_lost"}
+    assert errors.error_from_body(503, {"error": {"code": "worker_lost", "message": "m"}}).retryable
