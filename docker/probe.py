@@ -7,6 +7,7 @@ loop is bounded in count and in time.
     python probe.py analyze --url http://127.0.0.1:8000   # msgpack POST, answer == sre.analyze
     python probe.py bad     --url http://127.0.0.1:8000   # malformed requests -> 4xx with error codes
     python probe.py load    --url http://127.0.0.1:8080 --requests 40 --concurrency 4 --max-seconds 90
+    python probe.py flood   --url http://127.0.0.1:8000 --requests 16 --concurrency 4   # 200 / 413 / 429 only
 
 Each command prints one JSON line and exits 0 when its checks hold, 1 otherwise.
 """
@@ -177,10 +178,67 @@ def cmd_load(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+def _terrain(n: int, seed: int) -> bytes:
+    """A msgpack request of `n` seeded points on a rolling floor 1.7 m below the sensor (30 x 30 m), `cost` back."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-15.0, 15.0, size=(n, 2))
+    pts = np.column_stack([xy, -1.7 + 0.1 * np.sin(xy[:, 0]) + rng.normal(0.0, 0.01, n)])
+    return msgpack.packb({"points": codec.encode_array(pts, binary=True), "layers": ["cost"]})
+
+
+def cmd_flood(args: argparse.Namespace) -> dict[str, Any]:
+    """`requests` scans from `concurrency` clients, alternately of `--points-max` (the server's maximum) and
+    `--points-fit` points: only 200 / 413 / 429 may come back (no 5xx, no reset connection)."""
+    bodies = [_terrain(args.points_max, 1), _terrain(args.points_fit, 2)]
+    lock = threading.Lock()
+    statuses: dict[str, int] = {}
+    codes: dict[str, int] = {}
+    sent = [0]
+    deadline = time.monotonic() + args.max_seconds
+
+    def worker(i: int) -> None:
+        with httpx.Client(timeout=args.timeout) as client:
+            while True:
+                with lock:
+                    if sent[0] >= args.requests or time.monotonic() > deadline:
+                        return
+                    body = bodies[sent[0] % 2]
+                    sent[0] += 1
+                try:
+                    r = post(client, args.url, body)
+                    key = str(r.status_code)
+                    code = msgpack.unpackb(r.content)["error"]["code"] if r.status_code != 200 else None
+                except httpx.HTTPError as exc:
+                    key, code = type(exc).__name__, None
+                except Exception:  # noqa: BLE001 - an answer that is not ours
+                    code = "?"
+                with lock:
+                    statuses[key] = statuses.get(key, 0) + 1
+                    if code:
+                        codes[code] = codes.get(code, 0) + 1
+
+    threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(args.concurrency)]
+    t0 = time.perf_counter()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=args.max_seconds + args.timeout)
+    out = {"requests": sum(statuses.values()), "statuses": statuses, "codes": codes,
+           "elapsed_s": round(time.perf_counter() - t0, 1), "points": [args.points_max, args.points_fit],
+           "body_mb": [round(len(b) / 1e6, 1) for b in bodies]}
+    problems = []
+    if not set(statuses) <= {"200", "413", "429"}:
+        problems.append(f"answers other than 200 / 413 / 429: {statuses}")
+    if not statuses.get("200") or not statuses.get("413"):
+        problems.append(f"expected both 200s and 413s: {statuses}")
+    out["problems"] = problems
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="probe.py", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
-    for name in ("analyze", "bad", "load"):
+    for name in ("analyze", "bad", "load", "flood"):
         s = sub.add_parser(name)
         s.add_argument("--url", required=True, type=loopback_url)
         s.add_argument("--timeout", type=float, default=60.0, help="per request [s]")
@@ -189,8 +247,14 @@ def main(argv: list[str] | None = None) -> int:
             s.add_argument("--concurrency", type=int, default=4)
             s.add_argument("--warmup", type=int, default=1, help="uncounted requests per client first")
             s.add_argument("--max-seconds", type=float, default=120.0, help="stop sending after this long")
+        if name == "flood":
+            s.add_argument("--requests", type=int, default=16)
+            s.add_argument("--concurrency", type=int, default=4)
+            s.add_argument("--points-max", type=int, default=2_000_000)
+            s.add_argument("--points-fit", type=int, default=150_000)
+            s.add_argument("--max-seconds", type=float, default=180.0, help="stop sending after this long")
     args = p.parse_args(argv)
-    out = {"analyze": cmd_analyze, "bad": cmd_bad, "load": cmd_load}[args.cmd](args)
+    out = {"analyze": cmd_analyze, "bad": cmd_bad, "load": cmd_load, "flood": cmd_flood}[args.cmd](args)
     print(json.dumps(out, sort_keys=True))
     return 1 if out["problems"] else 0
 
