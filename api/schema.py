@@ -48,7 +48,8 @@ from pydantic import (
 )
 
 from sre.layers import MAX_CELLS, GridSpec
-from sre.params import PARAM_DOCS, Params
+from sre.params import PARAM_DOCS
+from sre.params import Params as AnalysisParams
 from sre.robot import Mode
 
 from ._schema_bounds import field_schemas
@@ -198,7 +199,7 @@ def _mode_schema() -> dict[str, Any]:
 
 
 def _params_schema() -> dict[str, Any]:
-    bounds = field_schemas(lambda **kw: Params(**kw), Params, companions={"r_max": {"r_min": 0.0}})
+    bounds = field_schemas(lambda **kw: AnalysisParams(**kw), AnalysisParams, companions={"r_max": {"r_min": 0.0}})
     props = {}
     for name, d in PARAM_DOCS.items():
         unit = f" [{d['unit']}]" if d["unit"] else ""
