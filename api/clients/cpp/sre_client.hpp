@@ -28,9 +28,13 @@ class ApiError : public std::runtime_error {
  public:
   ApiError(long status, std::string code, const std::string& message, std::string field = "")
       : std::runtime_error(message), status(status), code(std::move(code)), field(std::move(field)) {}
-  long status;        // HTTP status: 400, 401, 413, 415, 422, 429, 500, 503, 504; 0 = no answer
-  std::string code;   // undecodable, unauthorized, body_too_large, too_many_points, invalid, queue_full, ...
+  long status;        // HTTP status: 400, 401, 405, 413, 415, 422, 429, 500, 503, 504; 0 = no answer
+  std::string code;   // undecodable, unauthorized, body_too_large, too_many_points, invalid, queue_full,
+                      // memory_full, not_ready, worker_lost, timeout, ... (api/errors.py ERROR_CODES)
   std::string field;  // the offending request key (e.g. "points.shape"), may be empty
+  // 429 and 503 (queue_full, memory_full, not_ready, worker_lost): the server refused or lost the
+  // request for its own state; send it again after Retry-After (1 s).
+  bool retryable() const { return status == 429 || status == 503; }
 };
 
 // An n-d array as on the wire: numpy dtype string ("<f4", "|u1", ...), C-order shape, raw bytes.
