@@ -474,7 +474,7 @@ class WorkPool:
             why, slot.failure = slot.failure or f"the process {how}", None
             self._start_failed(slot, handle, why, None)
             return
-        timed_out = job is not None and job.abandoned
+        timed_out = state == "stopping" or (job is not None and job.abandoned)
         reason = "timeout" if timed_out else "died"
         if job is not None:
             self._job_ended(job)
@@ -624,7 +624,9 @@ class WorkPool:
             return
         except BaseException as exc:  # noqa: BLE001 - e.g. unpicklable arguments: the caller's error
             info, value = {"ok": False, "idle_anon_bytes": slot.idle_anon_bytes, "peak_bytes": None}, exc
-        slot.state, slot.job = "idle", None
+        slot.job = None
+        if slot.state != "stopping":    # a worker being killed (its job timed out) stays out of use
+            slot.state = "idle"
         slot.idle_anon_bytes = int(info.get("idle_anon_bytes") or 0)
         self._job_ended(job)
         stats = JobStats(info.get("peak_bytes"), slot.idle_anon_bytes, job.ticket.memory_bytes,
