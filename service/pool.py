@@ -394,6 +394,8 @@ class WorkPool:
         except (EOFError, OSError):
             handle.kill()               # the sentinel reports it
             return
+        except BaseException as exc:  # noqa: BLE001 - e.g. a warm-up function that cannot be pickled
+            info, value = {"ok": False, "traceback": None}, exc
         if not info["ok"]:
             self._drop_starting(slot, handle, f"{type(value).__name__}: {value}", info.get("traceback"))
             return
