@@ -17,8 +17,10 @@ Our exception hierarchy::
     │   └── MapExistsError            409 map_exists      a map with the requested id exists
     ├── InvalidRequestError           422 invalid         schema or value violation (a ValueError)
     ├── QueueFullError                429 queue_full      every worker busy and the queue full
+    │   └── MemoryFullError           429 memory_full     the memory budget is taken by running work
     ├── InternalServerError           500 internal        a bug on our side, never the client's input
     ├── NotReadyError                 503 not_ready       starting, warming up or shutting down
+    ├── WorkerLostError               503 worker_lost     the worker running this request died; retry
     ├── ServerTimeoutError            504 timeout         the analysis ran past ``request_timeout_s``
     ├── UnexpectedResponseError       (client) an answer that is not the contract's
     └── TransportError                (client) no answer: connection refused, reset, ...
@@ -40,7 +42,7 @@ __all__ = [
     "APIError", "UndecodableBodyError", "UnauthorizedError", "NotFoundError", "MapNotFoundError",
     "MethodNotAllowedError", "ConflictError", "StaleScanError", "TooManyMapsError", "MapExistsError",
     "PayloadTooLargeError", "UnsupportedMediaTypeError", "InvalidRequestError", "QueueFullError",
-    "InternalServerError", "NotReadyError", "ServerTimeoutError", "UnexpectedResponseError",
+    "MemoryFullError", "InternalServerError", "NotReadyError", "WorkerLostError", "ServerTimeoutError", "UnexpectedResponseError",
     "TransportError", "RequestTimeoutError", "ERROR_CODES", "error_from_body",
 ]
 
@@ -50,6 +52,9 @@ class APIError(Exception):
 
     status: int | None = None
     code: str = "error"
+    retryable: bool = False
+    """True for the answers a client should retry after ``Retry-After`` (429, 503): the server refused
+    or lost the request for its own state, not for anything in it."""
 
     def __init__(self, message: str, *, field: str | None = None, code: str | None = None,
                  status: int | None = None) -> None:
@@ -150,7 +155,17 @@ class InvalidRequestError(APIError, ValueError):
 class QueueFullError(APIError):
     """Every worker is busy and the wait queue is full: retry later (``Retry-After``)."""
 
-    status, code = 429, "queue_full"
+    status, code, retryable = 429, "queue_full", True
+
+
+class MemoryFullError(QueueFullError):
+    """The analyses running or waiting hold the server's memory budget: retry later (``Retry-After``).
+
+    A request that could never fit the budget, even alone, is a :class:`PayloadTooLargeError`
+    (``too_many_points``) instead.
+    """
+
+    status, code = 429, "memory_full"
 
 
 class InternalServerError(APIError):
@@ -160,9 +175,16 @@ class InternalServerError(APIError):
 
 
 class NotReadyError(APIError):
-    """The server is starting (workers warming up) or shutting down: retry later."""
+    """The server is starting (workers warming up), replacing a worker or shutting down: retry later."""
 
-    status, code = 503, "not_ready"
+    status, code, retryable = 503, "not_ready", True
+
+
+class WorkerLostError(APIError):
+    """The worker process running this request died (killed by the OOM killer or a signal, a native
+    crash); a replacement is starting. Nothing of the request was kept: retry it (``Retry-After``)."""
+
+    status, code, retryable = 503, "worker_lost", True
 
 
 class ServerTimeoutError(APIError):
@@ -195,8 +217,9 @@ _BY_CODE: dict[str, type[APIError]] = {
     "map_exists": MapExistsError,
     "method_not_allowed": MethodNotAllowedError, "body_too_large": PayloadTooLargeError,
     "too_many_points": PayloadTooLargeError, "unsupported_media_type": UnsupportedMediaTypeError,
-    "invalid": InvalidRequestError, "queue_full": QueueFullError, "internal": InternalServerError,
-    "not_ready": NotReadyError, "timeout": ServerTimeoutError,
+    "invalid": InvalidRequestError, "queue_full": QueueFullError, "memory_full": MemoryFullError,
+    "internal": InternalServerError, "not_ready": NotReadyError, "worker_lost": WorkerLostError,
+    "timeout": ServerTimeoutError,
 }
 _BY_STATUS: dict[int, type[APIError]] = {
     400: UndecodableBodyError, 401: UnauthorizedError, 404: NotFoundError, 405: MethodNotAllowedError, 409: ConflictError,

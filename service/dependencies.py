@@ -15,8 +15,8 @@ from .metrics import Metrics
 from .pool import WorkPool
 from .settings import Settings
 
-__all__ = ["get_settings", "get_pool", "get_metrics", "require_token", "caller_identity", "SettingsDep", "PoolDep",
-           "MetricsDep", "IdentityDep"]
+__all__ = ["get_settings", "get_pool", "get_metrics", "require_token", "SettingsDep", "PoolDep", "MetricsDep",
+           "CallerDep"]
 
 
 @lru_cache
@@ -38,28 +38,27 @@ PoolDep = Annotated[WorkPool, Depends(get_pool)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 
 
-def require_token(request: Request, settings: SettingsDep) -> None:
-    """401 unless auth is off or ``Authorization: Bearer <token>`` names a configured token."""
+def require_token(request: Request, settings: SettingsDep) -> str | None:
+    """401 unless auth is off or ``Authorization: Bearer <token>`` names a configured token.
+
+    Returns the caller's identity: the hex SHA-256 of its token (None when auth is off), so
+    that a resource can belong to the token that created it without the server keeping the
+    token itself anywhere but in its settings. Every configured token is compared, in
+    constant time (:func:`hmac.compare_digest`), whichever matches; the token is never logged.
+    """
     if not settings.auth_enabled:
-        return
+        return None
     scheme, _, token = (request.headers.get("authorization") or "").partition(" ")
     if scheme.lower() != "bearer" or not token.strip():
         raise UnauthorizedError("this server needs `Authorization: Bearer <token>`", field="authorization")
     given = token.strip().encode()
-    if not any(hmac.compare_digest(given, t.encode()) for t in settings.auth_tokens):
+    matched = False
+    for t in settings.auth_tokens:
+        matched |= hmac.compare_digest(given, t.encode())
+    if not matched:
         raise UnauthorizedError("the bearer token is not valid", field="authorization")
+    return hashlib.sha256(given).hexdigest()
 
 
-def caller_identity(request: Request, settings: SettingsDep) -> str | None:
-    """Who is calling: the sha256 (hex) of the bearer token when auth is on, None when it is off.
-
-    Maps belong to the identity that created them; the token itself is never stored or logged.
-    Use after :func:`require_token` (the router's dependency), which has checked the token.
-    """
-    if not settings.auth_enabled:
-        return None
-    token = (request.headers.get("authorization") or "").partition(" ")[2].strip()
-    return hashlib.sha256(token.encode()).hexdigest()
-
-
-IdentityDep = Annotated[str | None, Depends(caller_identity)]
+CallerDep = Annotated[str | None, Depends(require_token)]
+"""The caller's identity (see :func:`require_token`): ``caller: CallerDep`` in a handler's signature."""

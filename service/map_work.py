@@ -15,11 +15,49 @@ from typing import Any
 
 import sre
 from api import codec, maps, schema
+from api.peek import peek_request
+from sre.layers import GridSpec
 from sre.mapping import TerrainMap, map_layer_names
+from sre.robot import RobotProfile
 
+from .memory import MODEL, MemoryModel
 from .work import check_answer_size, layer_bytes
 
-__all__ = ["MapScanJob", "MapScanResult", "run_map_scan", "map_answer"]
+__all__ = ["MapScanJob", "MapScanResult", "run_map_scan", "map_answer", "estimate_map_scan_bytes",
+           "STATE_COPIES"]
+
+STATE_COPIES = 4.0
+"""Copies of a map's state and layers one scan holds at its peak: the server's pickled job, the
+worker's unpickled state, its new state and layers, and the pickled result on the way back."""
+
+
+def estimate_map_scan_bytes(body: bytes, media_type: str, response_type: str, *, max_points: int,
+                            state: dict[str, Any], layers: dict[str, Any] | None,
+                            model: MemoryModel = MODEL) -> tuple[int, int]:
+    """(raw points, estimated peak memory [bytes]) of fusing `body` into a map with `state`.
+
+    The analysis on the map's grid, as :func:`service.work.estimate_job_bytes` counts it, plus
+    :data:`STATE_COPIES` copies of the map (state and layers). Runs in the server process
+    before the job is queued; no array is decoded.
+    """
+    shape = peek_request(body, media_type)
+    schema.check_point_count(shape.points, max_points, field=shape.field)
+    meta = state["meta"]
+    spec = GridSpec.from_mapping(meta["grid_spec"])
+    robot = RobotProfile.from_any(meta["robot"])
+    names = map_layer_names(robot)
+    if isinstance(shape.layers, list) and all(isinstance(n, str) for n in shape.layers):
+        names = [n for n in shape.layers if n in names]
+    else:
+        names = []
+    rows, cols = spec.shape
+    wire = layer_bytes(spec, names)
+    answer = wire if response_type == codec.MSGPACK else (wire + 2) // 3 * 4
+    map_bytes = sum(a.nbytes for a in state["arrays"].values())
+    map_bytes += layer_bytes(spec, map_layer_names(robot)) if layers is None else sum(a.nbytes for a in layers.values())
+    estimate = model.estimate(points=shape.points, cells=rows * cols, yaw_bins=spec.yaw_bins, modes=len(robot.modes),
+                              body_bytes=len(body), json_body=media_type == codec.JSON, answer_bytes=answer)
+    return shape.points, int(estimate + STATE_COPIES * map_bytes)
 
 
 @dataclass(frozen=True, slots=True)

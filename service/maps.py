@@ -7,8 +7,9 @@
 - Owners: with auth on, a map belongs to the token that created it (its identity, a sha256
   of the token; the token itself is never stored); any other caller gets 404 ``map_not_found``,
   exactly as for a map that does not exist.
-- Limits: at most ``max_maps`` maps (409 ``too_many_maps`` beyond); a map idle (no request)
-  for ``ttl_s`` is deleted by :meth:`MapStore.evict_idle`, run periodically by the app.
+- Limits: at most ``max_maps`` maps, together at most ``max_bytes`` of state and layers (409
+  ``too_many_maps`` beyond); a map idle (no request) for ``ttl_s`` is deleted by
+  :meth:`MapStore.evict_idle`, run periodically by the app.
 - Persistence (``directory`` set, ``SRE_MAP_DIR``): every committed state is written to
   ``<id>.npz`` (numpy arrays plus one JSON metadata array, no pickle) through a temporary
   file, ``fsync`` and an atomic rename, before the request that changed it is answered; at
@@ -33,9 +34,13 @@ import numpy as np
 
 from api.errors import MapExistsError, MapNotFoundError, TooManyMapsError
 from api.maps import valid_map_id
-from sre.mapping import TerrainMap
+from sre.layers import GridSpec
+from sre.mapping import TerrainMap, map_layer_names
+from sre.robot import RobotProfile
 
-__all__ = ["MapRecord", "MapStore", "STATE_SUFFIX"]
+from .work import layer_bytes
+
+__all__ = ["MapRecord", "MapStore", "STATE_SUFFIX", "map_bytes"]
 
 logger = logging.getLogger(__name__)
 
@@ -57,6 +62,11 @@ class MapRecord:
     deleted: bool = False
 
     @property
+    def nbytes(self) -> int:
+        """The map's state and layers [bytes] (:func:`map_bytes`)."""
+        return _state_bytes(self.state)
+
+    @property
     def frame(self) -> str:
         return str(self.state["meta"]["frame"])
 
@@ -68,17 +78,36 @@ class MapRecord:
         return m
 
 
+def _state_bytes(state: dict[str, Any]) -> int:
+    meta = state["meta"]
+    spec = GridSpec.from_mapping(meta["grid_spec"])
+    robot = RobotProfile.from_any(meta["robot"])
+    return sum(np.asarray(a).nbytes for a in state["arrays"].values()) + layer_bytes(spec, map_layer_names(robot))
+
+
+def map_bytes(terrain_map: TerrainMap) -> int:
+    """What a map held by the server takes: its state, plus its layers once derived [bytes]."""
+    return _state_bytes(terrain_map.to_state())
+
+
 class MapStore:
     """The maps of one server process (see the module docstring)."""
 
-    def __init__(self, *, max_maps: int, ttl_s: float, directory: str | os.PathLike[str] | None = None) -> None:
+    def __init__(self, *, max_maps: int, ttl_s: float, directory: str | os.PathLike[str] | None = None,
+                 max_bytes: int | None = None) -> None:
         self.max_maps = max_maps
+        self.max_bytes = max_bytes
         self.ttl_s = ttl_s
         self.directory = None if directory is None else Path(directory)
         self._maps: dict[str, MapRecord] = {}
 
     def __len__(self) -> int:
         return len(self._maps)
+
+    @property
+    def held_bytes(self) -> int:
+        """What the maps held take, state and layers (:func:`map_bytes`) [bytes]."""
+        return sum(r.nbytes for r in self._maps.values())
 
     # ------------------------------------------------------------------ lookup
     def get(self, map_id: str, owner: str | None) -> MapRecord:
@@ -101,6 +130,11 @@ class MapStore:
         if len(self._maps) >= self.max_maps:
             raise TooManyMapsError(f"this server holds its maximum of {self.max_maps} maps; delete one "
                                    f"(DELETE /v1/maps/{{id}}) or let idle ones expire ({self.ttl_s:g} s)")
+        need = map_bytes(terrain_map)
+        if self.max_bytes is not None and self.held_bytes + need > self.max_bytes:
+            raise TooManyMapsError(f"this server's maps may hold {self.max_bytes} bytes and hold {self.held_bytes}; "
+                                   f"this map would need {need} (a smaller `grid` needs less); delete a map or let "
+                                   f"idle ones expire ({self.ttl_s:g} s)", field="grid")
         rec = MapRecord(id=map_id, owner=owner, state=terrain_map.to_state())
         self._maps[map_id] = rec
         try:

@@ -7,17 +7,31 @@ variable                  default                   meaning
 ``SRE_PORT``              ``8000``                  port ``sre serve`` binds (0 = any free port)
 ``SRE_WORKERS``           CPU count (at most 8)     analyses run at once (worker processes or threads)
 ``SRE_EXECUTOR``          ``process``               ``process`` (spawned worker processes) or ``thread``
-``SRE_QUEUE_SIZE``        ``8``                     requests that may wait for a worker; beyond: 429
+``SRE_QUEUE_SIZE``        half ``SRE_WORKERS``      requests that may wait for a worker; beyond: 429. One per
+                          (rounded up)              two workers: under overload an admitted request waits
+                                                    about half an analysis, so its latency stays within 2x
+                                                    of an unloaded one (BENCHMARKS.md)
 ``SRE_MAX_BODY_BYTES``    ``67108864`` (64 MiB)     largest request body; beyond: 413 ``body_too_large``
 ``SRE_MAX_POINTS``        ``2000000``               largest scan (rows, or height*width of a cloud): 413
 ``SRE_MAX_ANSWER_BYTES``  ``134217728`` (128 MiB)   largest layers of one answer (grid x layers asked): 422
-``SRE_REQUEST_TIMEOUT_S`` ``60``                    longest wait for a worker plus the analysis: 504
+``SRE_REQUEST_TIMEOUT_S`` ``60``                    longest wait for a worker plus the analysis: 504 (the
+                                                    worker is killed and replaced)
+``SRE_MEMORY_BUDGET_BYTES`` (auto)                  memory running + waiting analyses may reserve (their
+                                                    estimates); beyond: 429 ``memory_full``, a request that
+                                                    never fits: 413. Auto: 0.8 x the cgroup limit (else 0.5 x
+                                                    the host's memory) minus the idle server and workers;
+                                                    0 = no memory admission
+``SRE_SHUTDOWN_GRACE_S``  ``10``                    on shutdown, running jobs get this long, then SIGKILL
+``SRE_WORKER_START_TIMEOUT_S`` ``120``              longest start of one worker (spawn, imports, warm-up)
 ``SRE_AUTH_TOKENS``       (empty: auth off)         bearer tokens, comma-separated or a JSON list
 ``SRE_CORS_ORIGINS``      (empty: CORS off)         allowed browser origins, comma-separated or a JSON list
 ``SRE_MAX_MAPS``          ``32``                    terrain maps held at once; beyond: 409 ``too_many_maps``
+``SRE_MAX_MAP_BYTES``     ``1073741824`` (1 GiB)    what the maps may hold together (state and layers; a
+                                                    200 x 200 map with 16 yaw bins: 5 MB); beyond: 409
 ``SRE_MAP_TTL_S``         ``3600``                  a map idle this long is deleted
 ``SRE_MAP_DIR``           (empty: memory only)      folder where maps are written after each scan, reloaded at start
-``SRE_LOG_LEVEL``         ``info``                  uvicorn and service log level
+``SRE_LOG_LEVEL``         ``info``                  uvicorn and service log level (no ``trace``: it would log
+                                                    request headers, bearer tokens included)
 ========================  ========================  ========================================================
 
 >>> Settings(workers=2, auth_tokens="a, b").auth_tokens
@@ -30,7 +44,8 @@ import json
 import os
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, PositiveFloat, PositiveInt, field_validator
+from pydantic import (Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, field_validator,
+                      model_validator)
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 __all__ = ["Settings", "DEFAULT_MAX_BODY_BYTES", "DEFAULT_MAX_POINTS", "DEFAULT_MAX_ANSWER_BYTES", "default_workers"]
@@ -71,15 +86,19 @@ class Settings(BaseSettings):
     port: int = Field(8000, ge=0, le=65535)
     workers: PositiveInt = Field(default_factory=default_workers)
     executor: Literal["process", "thread"] = "process"
-    queue_size: int = Field(8, ge=0)
+    queue_size: int = Field(-1, ge=-1, description="-1: half the workers, rounded up")
     max_body_bytes: PositiveInt = DEFAULT_MAX_BODY_BYTES
     max_points: PositiveInt = DEFAULT_MAX_POINTS
     max_answer_bytes: PositiveInt = DEFAULT_MAX_ANSWER_BYTES
     request_timeout_s: PositiveFloat = 60.0
+    memory_budget_bytes: NonNegativeInt | None = None
+    shutdown_grace_s: NonNegativeFloat = 10.0
+    worker_start_timeout_s: PositiveFloat = 120.0
     auth_tokens: Annotated[list[str], NoDecode] = Field(default_factory=list)
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
-    log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"
+    log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
     max_maps: int = Field(32, ge=0)
+    max_map_bytes: PositiveInt = 1 << 30
     map_ttl_s: PositiveFloat = 3600.0
     map_dir: str | None = None
 
@@ -87,6 +106,12 @@ class Settings(BaseSettings):
     @classmethod
     def _no_empty_dir(cls, value: Any) -> Any:
         return None if value == "" else value
+
+    @model_validator(mode="after")
+    def _queue_default(self) -> "Settings":
+        if self.queue_size == -1:
+            object.__setattr__(self, "queue_size", (self.workers + 1) // 2)
+        return self
 
     @field_validator("auth_tokens", "cors_origins", mode="before")
     @classmethod
@@ -116,4 +141,4 @@ class Settings(BaseSettings):
                 "max_answer_bytes": self.max_answer_bytes, "workers": self.workers,
                 "executor": self.executor, "queue_size": self.queue_size,
                 "request_timeout_s": self.request_timeout_s, "auth": self.auth_enabled,
-                "max_maps": self.max_maps, "map_ttl_s": self.map_ttl_s, "map_persistence": self.map_dir is not None}
+                "max_maps": self.max_maps, "max_map_bytes": self.max_map_bytes, "map_ttl_s": self.map_ttl_s, "map_persistence": self.map_dir is not None}

@@ -15,12 +15,17 @@ import numpy as np
 
 import sre
 from api import codec, schema
-from api.errors import InvalidRequestError
+from api.errors import InvalidRequestError, PayloadTooLargeError
+from api.peek import peek_request
+from sre.errors import InvalidInputError
 from sre.layers import LAYER_UNITS, GridSpec, layer_names
 from sre.mapping import TerrainMap
 from sre.robot import RobotProfile
 
-__all__ = ["Job", "JobResult", "run_job", "warm_up", "WARM_UP_GRID", "layer_bytes", "check_answer_size"]
+from .memory import MODEL, MemoryModel
+
+__all__ = ["Job", "JobResult", "run_job", "warm_up", "WARM_UP_GRID", "estimate_job_bytes", "layer_bytes",
+           "check_answer_size"]
 
 WARM_UP_GRID = {"size": [2.0, 2.0], "resolution": 0.2, "yaw_bins": 4}
 """A small grid for the warm-up analysis (imports and first-call costs, not a benchmark)."""
@@ -50,7 +55,27 @@ class JobResult:
 
 
 def run_job(job: Job) -> JobResult:
-    """Answer one request. Raises :class:`api.errors.APIError` or :class:`sre.InvalidInputError` on bad input."""
+    """Answer one request. Raises :class:`api.errors.APIError` or :class:`sre.InvalidInputError` on bad input.
+
+    Extreme but finite values are the request's fault too, never a 500: an :class:`OverflowError`
+    (e.g. a parameter of 1e308) is a 422; an allocation that cannot be made (a MemoryError, or
+    numpy's "array is too big", e.g. a ``plane_cell`` of 1e-9 m) is a 413 ``too_many_points``.
+    """
+    try:
+        return _run_job(job)
+    except OverflowError as exc:
+        raise InvalidRequestError(f"a value of the request is too large to compute with ({exc}); use values "
+                                  "of a physical size") from exc
+    except (MemoryError, ValueError) as exc:
+        if isinstance(exc, ValueError) and (isinstance(exc, InvalidInputError) or "array is too big" not in str(exc)):
+            raise
+        raise PayloadTooLargeError(
+            "the analysis would need more memory than this server can give one request: send fewer points, a "
+            "smaller `grid`, or `params` of a physical size (e.g. `plane_cell`, `d_box`)", field="params",
+            code="too_many_points") from exc
+
+
+def _run_job(job: Job) -> JobResult:
     t0 = time.perf_counter()
     request = schema.parse_request(codec.loads(job.body, job.media_type), max_points=job.max_points)
     names = schema.check_layers(request.layers, layer_names(RobotProfile.from_any(request.robot)))
@@ -93,8 +118,46 @@ def layer_bytes(spec: GridSpec, names: list[str]) -> int:
     return total
 
 
+def _wire_bytes(nbytes: int, binary: bool) -> int:
+    return nbytes if binary else (nbytes + 2) // 3 * 4
+
+
+def estimate_job_bytes(body: bytes, media_type: str, response_type: str, *, max_points: int,
+                       model: MemoryModel = MODEL) -> tuple[int, int]:
+    """(raw points, estimated peak memory [bytes]) of answering `body`, read by :func:`api.peek.peek_request`.
+
+    Runs in the server process before the job is queued (microseconds: no array is decoded).
+    Keys the worker will reject anyway (a bad grid, robot or layer name) are estimated with
+    the defaults: such a job ends at validation, before the analysis.
+
+    Raises
+    ------
+    PayloadTooLargeError
+        More than `max_points` points (``too_many_points``, as :func:`api.schema.parse_request`).
+    """
+    shape = peek_request(body, media_type)
+    schema.check_point_count(shape.points, max_points, field=shape.field)
+    try:
+        spec = GridSpec.from_mapping(shape.grid if isinstance(shape.grid, dict) else None)
+    except (InvalidInputError, TypeError, ValueError, ArithmeticError):
+        spec = GridSpec()
+    try:
+        robot = RobotProfile.from_any(shape.robot)
+    except (InvalidInputError, TypeError, ValueError, ArithmeticError):
+        robot = RobotProfile.from_any(None)
+    names = layer_names(robot)
+    if isinstance(shape.layers, list) and all(isinstance(n, str) for n in shape.layers):
+        names = [n for n in shape.layers if n in names] or names
+    rows, cols = spec.shape
+    answer = _wire_bytes(layer_bytes(spec, names), response_type == codec.MSGPACK)
+    estimate = model.estimate(points=shape.points, cells=rows * cols, yaw_bins=spec.yaw_bins,
+                              modes=len(robot.modes), body_bytes=len(body), json_body=media_type == codec.JSON,
+                              answer_bytes=answer)
+    return shape.points, estimate
+
+
 def check_answer_size(nbytes: int, binary: bool, limit: int, grid_given: bool) -> None:
-    wire = nbytes if binary else (nbytes + 2) // 3 * 4
+    wire = _wire_bytes(nbytes, binary)
     if wire > limit:
         raise InvalidRequestError(
             f"the layers asked for take {wire} bytes, more than this server's limit of {limit}; ask for fewer "

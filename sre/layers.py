@@ -249,8 +249,12 @@ class GridSpec:
     @property
     def shape(self) -> tuple[int, int]:
         """(rows, cols) = (round(size_y / r), round(size_x / r)), at least 1 each."""
-        return (max(1, int(round(self.size_y / self.resolution))),
-                max(1, int(round(self.size_x / self.resolution))))
+        rows, cols = self.size_y / self.resolution, self.size_x / self.resolution
+        if not (math.isfinite(rows) and math.isfinite(cols)):     # sides near the float maximum
+            raise InvalidParameterError(f"grid of {self.size_x!r} x {self.size_y!r} m at {self.resolution!r} m "
+                                        f"exceeds {MAX_CELLS} cells; use a coarser `resolution` or a smaller "
+                                        "`size`", field="grid.size")
+        return (max(1, int(round(rows))), max(1, int(round(cols))))
 
     @property
     def support_band_m(self) -> float:

@@ -49,9 +49,13 @@ class Mode:
         if not isinstance(self.name, str) or not self.name or "/" in self.name:
             raise InvalidParameterError(f"mode name must be a non-empty string without '/', got {self.name!r}",
                                         field="robot.modes.name")
-        lo = tuple(float(v) for v in self.extents_min)
-        hi = tuple(float(v) for v in self.extents_max)
-        if len(lo) != 3 or len(hi) != 3 or not all(map(math.isfinite, lo + hi)):
+        try:
+            lo = tuple(float(v) for v in self.extents_min)
+            hi = tuple(float(v) for v in self.extents_max)
+        except (TypeError, ValueError) as exc:
+            raise InvalidParameterError(f"mode {self.name!r}: extents must be 3 finite numbers each",
+                                        field="robot.modes.extents") from exc
+        if any(isinstance(v, bool) for v in (*self.extents_min, *self.extents_max)) or len(lo) != 3 or len(hi) != 3 or not all(map(math.isfinite, lo + hi)):
             raise InvalidParameterError(f"mode {self.name!r}: extents must be 3 finite numbers each",
                                         field="robot.modes.extents")
         if not all(h > l for l, h in zip(lo, hi)):
