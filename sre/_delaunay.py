@@ -714,10 +714,49 @@ def unit_directions(points: NDArray[np.float64], origin: NDArray[np.float64], mi
     return u[:m], idx[:m]
 
 
+#: Columns of the per-vertex table of the range rule (:func:`edge_rule_table`).
+VX_RANGE, VX_GROUND_RANGE, VX_AZIMUTH, VX_ELEVATION, VX_COS_ELEVATION, VX_STEP_AZ, VX_STEP_EL, VX_ON_GROUND = range(8)
+VX_COLUMNS = 8
+#: Entries of the range rule's scalar array ``rp``: steps^2, ground factor, noise (constant, per r^2),
+#: tan(max incidence), ground height h, top of the ground band above the sensor origin (z - z_sensor).
+RP_STEPS2, RP_GROUND, RP_NOISE0, RP_NOISE2, RP_TAN0, RP_HEIGHT, RP_BAND_TOP, RP_TAN_EDGE = range(8)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _edge_ok(points, origin, vx, rp, i, j) -> bool:
+    """The range rule for the edge (i, j) (sre.mesh): neighbouring samples, and a range step a surface can give."""
+    ri = vx[i, VX_RANGE]
+    rj = vx[j, VX_RANGE]
+    ux = (points[i, 0] - origin[0]) / ri - (points[j, 0] - origin[0]) / rj
+    uy = (points[i, 1] - origin[1]) / ri - (points[j, 1] - origin[1]) / rj
+    uz = (points[i, 2] - origin[2]) / ri - (points[j, 2] - origin[2]) / rj
+    chord = math.sqrt(ux * ux + uy * uy + uz * uz)
+    da = max(vx[i, VX_STEP_AZ], vx[j, VX_STEP_AZ])
+    de = max(vx[i, VX_STEP_EL], vx[j, VX_STEP_EL])
+    if da == de:                      # isotropic sampling (or both floored by the voxel): the chord in steps
+        n2 = (chord / da) ** 2
+    else:
+        daz = vx[i, VX_AZIMUTH] - vx[j, VX_AZIMUTH]
+        if daz > math.pi:
+            daz -= 2.0 * math.pi
+        elif daz < -math.pi:
+            daz += 2.0 * math.pi
+        a = daz * 0.5 * (vx[i, VX_COS_ELEVATION] + vx[j, VX_COS_ELEVATION]) / da
+        b = (vx[i, VX_ELEVATION] - vx[j, VX_ELEVATION]) / de
+        n2 = a * a + b * b
+    if n2 > rp[RP_STEPS2]:
+        return False
+    rb = 0.5 * (ri + rj)
+    allow = rb * chord * rp[RP_TAN_EDGE]
+    if vx[i, VX_ON_GROUND] > 0.0 and vx[j, VX_ON_GROUND] > 0.0:
+        allow = max(allow, rp[RP_GROUND] * abs(vx[i, VX_GROUND_RANGE] - vx[j, VX_GROUND_RANGE]))
+    return abs(ri - rj) <= allow + rp[RP_NOISE0] + rp[RP_NOISE2] * rb * rb
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal, area,
-              centroid, edges, k) -> bool:
-    """Test triangle t and, when kept, write it at row k of the outputs."""
+              centroid, edges, k, vx, rp) -> bool:
+    """Test triangle t and, when kept, write it at row k of the outputs (``vx`` empty: no range rule)."""
     i0 = tri[t, 0]
     i1 = tri[t, 1]
     i2 = tri[t, 2]
@@ -740,6 +779,10 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
     if longest > 4.0 * alpha * alpha or not twice_area > 0.0:
         return False
+    use_range = vx.shape[0] > 0
+    if use_range and not (_edge_ok(points, origin, vx, rp, i0, i1) and _edge_ok(points, origin, vx, rp, i0, i2)
+                          and _edge_ok(points, origin, vx, rp, i1, i2)):
+        return False
     if 2.0 * longest >= l0 + l1 + l2:  # obtuse or right: the smallest ball sits on the longest side
         radius2 = longest / 4.0
     else:
@@ -752,6 +795,12 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     sz = origin[2] - gz
     towards = nx * sx + ny * sy + nz * sz
     dist = max(math.sqrt(sx * sx + sy * sy + sz * sz), 1e-12)
+    if use_range:  # the veil test, as oblique as the level ground plane would be seen in that direction
+        tan_lim = rp[RP_TAN0]
+        s = sz / dist                                     # sine of the depression of the line of sight
+        if rp[RP_HEIGHT] > 0.0 and s > 1e-9 and rp[RP_GROUND] > 0.0 and gz - origin[2] <= rp[RP_BAND_TOP]:
+            tan_lim = max(tan_lim, rp[RP_GROUND] * math.sqrt(max(1.0 - s * s, 0.0)) / s)
+        cos_max_incidence = 1.0 / math.sqrt(1.0 + tan_lim * tan_lim)
     if radius2 > alpha * alpha or abs(towards) < cos_max_incidence * twice_area * dist:
         return False
     a = 0.5 * twice_area
@@ -788,7 +837,8 @@ _LIFT_BLOCK = 8192
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64], alpha: float,
-          cos_max_incidence: float, max_area: float, max_edge: float, rule: int):
+          cos_max_incidence: float, max_area: float, max_edge: float, rule: int, vx: NDArray[np.float64],
+          rp: NDArray[np.float64]):
     n = tri.shape[0]
     faces = np.empty((n, 3), dtype=np.int64)
     normal = np.empty((n, 3))
@@ -801,7 +851,7 @@ def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[n
         k = blk * _LIFT_BLOCK
         for t in range(blk * _LIFT_BLOCK, min(n, (blk + 1) * _LIFT_BLOCK)):
             if _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal,
-                         area, centroid, edges, k):
+                         area, centroid, edges, k, vx, rp):
                 k += 1
         kept[blk + 1] = k - blk * _LIFT_BLOCK
     for blk in range(n_blocks):
@@ -829,17 +879,28 @@ def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[n
 REFINE_RULES = {None: 0, "strict": 1, "paper": 2}
 
 
+_NO_TABLE = np.empty((0, VX_COLUMNS))
+_NO_RULE = np.zeros(8)
+
+
 def lift_and_filter(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64],
                     alpha: float, cos_max_incidence: float, max_area: float = math.inf, max_edge: float = math.inf,
-                    rule: str | None = None):
+                    rule: str | None = None, table: NDArray[np.float64] | None = None,
+                    rule_params: NDArray[np.float64] | None = None):
     """One pass over view-sphere triangles lifted to 3-D: keep, orient, measure and refine (see sre.mesh).
 
     A triangle is kept when its area is > 0, the radius of its smallest enclosing ball is
     <= ``alpha``, ``|cos(normal, line of sight)| >= cos_max_incidence`` and, with a ``rule``,
     it passes :func:`sre.mesh.refine_faces` for ``max_area`` [m^2] and ``max_edge`` [m]; kept
-    triangles are wound so that their normal faces ``origin``. Returns (faces, normal, area,
-    centroid, edges) of the kept triangles, as :func:`sre.mesh.face_geometry` defines them.
+    triangles are wound so that their normal faces ``origin``. With the range rule's per-vertex
+    ``table`` (:data:`VX_COLUMNS` columns) and ``rule_params`` (``RP_*`` entries), each edge
+    must also pass it and the incidence limit follows the ground plane (sre.mesh). Returns
+    (faces, normal, area, centroid, edges) of the kept triangles, as
+    :func:`sre.mesh.face_geometry` defines them.
     """
     if rule not in REFINE_RULES:
         raise ValueError(f"`refine_rule` must be 'strict' or 'paper', got {rule!r}")
-    return _lift(points, tri, origin, alpha, cos_max_incidence, float(max_area), float(max_edge), REFINE_RULES[rule])
+    vx = _NO_TABLE if table is None else np.ascontiguousarray(table, dtype=np.float64)
+    rp = _NO_RULE if rule_params is None else np.ascontiguousarray(rule_params, dtype=np.float64)
+    return _lift(points, tri, origin, alpha, cos_max_incidence, float(max_area), float(max_edge), REFINE_RULES[rule],
+                 vx, rp)

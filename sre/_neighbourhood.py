@@ -232,3 +232,99 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
         part = _sum3(*xyz, *cols, radius * radius, cell_start, cell_ijk, col_start, int(n_i), int(n_j))
         out[order, g:min(g + 3, k)] = part[:, :min(3, k - g)]
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _query_sum3(qx: NDArray[np.float64], qy: NDArray[np.float64], qz: NDArray[np.float64],
+                ref: NDArray[np.float64], cos_gate: float, x: NDArray[np.float64], y: NDArray[np.float64],
+                z: NDArray[np.float64], vx: NDArray[np.float64], vy: NDArray[np.float64], vz: NDArray[np.float64],
+                lo: NDArray[np.float64], cell: float, cell_start: NDArray[np.int64], cell_ijk: NDArray[np.int64],
+                col_start: NDArray[np.int64], n_i: int, n_j: int) -> NDArray[np.float64]:
+    """For each query q: the sum of (vx, vy, vz)[j] over the sorted points j within ``cell`` of q whose value,
+    as a direction, lies within the gate of ``ref[q]`` (``v_j . ref_q >= cos_gate * |v_j|``)."""
+    nq = qx.shape[0]
+    out = np.zeros((nq, 3))
+    cell_k = np.ascontiguousarray(cell_ijk[:, 2])
+    r2 = cell * cell
+    for q in range(nq):
+        px = qx[q]
+        py = qy[q]
+        pz = qz[q]
+        ci = np.int64(np.floor((px - lo[0]) / cell))
+        cj = np.int64(np.floor((py - lo[1]) / cell))
+        ck = np.int64(np.floor((pz - lo[2]) / cell))
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        for ni in range(ci - 1, ci + 2):
+            if ni < 0 or ni >= n_i:
+                continue
+            for nj in range(cj - 1, cj + 2):
+                if nj < 0 or nj >= n_j:
+                    continue
+                col = ni * n_j + nj
+                c0 = col_start[col]
+                c1 = col_start[col + 1]
+                if c1 <= c0:
+                    continue
+                first = _lower_bound_k(cell_k, c0, c1, ck - 1)
+                last = _lower_bound_k(cell_k, first, c1, ck + 2)
+                for j in range(cell_start[first], cell_start[last]):
+                    dx = x[j] - px
+                    dy = y[j] - py
+                    dz = z[j] - pz
+                    if dx * dx + dy * dy + dz * dz > r2:
+                        continue
+                    dot = vx[j] * ref[q, 0] + vy[j] * ref[q, 1] + vz[j] * ref[q, 2]
+                    if dot * dot < cos_gate * cos_gate * (vx[j] * vx[j] + vy[j] * vy[j] + vz[j] * vz[j]) \
+                            or dot < 0.0:
+                        continue
+                    sx += vx[j]
+                    sy += vy[j]
+                    sz += vz[j]
+        out[q, 0] = sx
+        out[q, 1] = sy
+        out[q, 2] = sz
+    return out
+
+
+def gated_radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], queries: NDArray[np.int64],
+                     reference: NDArray[np.float64], radius: float, cos_gate: float) -> NDArray[np.float64]:
+    """For the rows ``queries`` of ``points`` (N, 3): the sum of the 3-vectors ``values`` (N, 3) over the
+    points within ``radius`` [m] whose value points within the gate of ``reference`` (Q, 3)
+    (``v . ref >= cos_gate |v|``). One thread, GIL released; deterministic."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    q = np.asarray(queries, dtype=np.int64)
+    if len(q) == 0 or len(p) == 0:
+        return np.zeros((len(q), 3))
+    lo, hi = _bounds(p)
+    extent = np.floor((hi - lo) / radius) + 1
+    if extent[0] * extent[1] > _MAX_COLUMNS:
+        return _kd_tree_gated_sum(p, v, q, np.asarray(reference, dtype=np.float64), radius, cos_gate)
+    order, cell_start, cell_ijk, col_start, n_i, n_j = _bucket(p, lo, float(radius))
+    ps, vs = p[order], v[order]
+    xyz = [np.ascontiguousarray(ps[:, k]) for k in range(3)]
+    vv = [np.ascontiguousarray(vs[:, k]) for k in range(3)]
+    qp = p[q]
+    return _query_sum3(np.ascontiguousarray(qp[:, 0]), np.ascontiguousarray(qp[:, 1]), np.ascontiguousarray(qp[:, 2]),
+                       np.ascontiguousarray(reference, dtype=np.float64), float(cos_gate), *xyz, *vv, lo,
+                       float(radius), cell_start, cell_ijk, col_start, int(n_i), int(n_j))
+
+
+def _kd_tree_gated_sum(p: NDArray[np.float64], v: NDArray[np.float64], q: NDArray[np.int64],
+                       ref: NDArray[np.float64], radius: float, cos_gate: float) -> NDArray[np.float64]:
+    """:func:`gated_radius_sum` by k-d tree (the reference path, and kilometre-wide sparse clouds)."""
+    from scipy.spatial import cKDTree
+
+    out = np.zeros((len(q), 3))
+    hits = cKDTree(p).query_ball_point(p[q], radius)
+    norm = np.linalg.norm(v, axis=1)
+    for row, h in enumerate(hits):
+        h = np.asarray(h, dtype=np.int64)
+        if h.size == 0:
+            continue
+        dot = v[h] @ ref[row]
+        use = h[(dot >= 0) & (dot >= cos_gate * norm[h])]
+        out[row] = v[use].sum(axis=0)
+    return out

@@ -24,7 +24,9 @@ Layers (float32 unless noted; units in :data:`LAYER_UNITS`)
 Every face of the sensed mesh is cut into ``k**2`` equal sub-triangles (``k`` = its longest
 edge / ``sample_spacing``, at least 1) whose centroids, each carrying ``area / k**2`` and
 its face's normal and slope, are binned to cells, so a face larger than a cell reaches
-every cell it spans. Per cell:
+every cell it spans. A long thin face (a lidar's ring gap on the road, metres long and
+centimetres wide) is instead cut into strips no longer than ``sample_spacing`` along it
+(about ``k`` samples, not ``k**2``, each carrying its own area; :func:`_sliver_grid_py`). Per cell:
 
 - **support samples**: samples of faces with ``face_slope_deg < 90`` (SPEC §3). ``z0`` is the
   lowest of them. The **support layer** is the support samples with ``z <= z0 + support_band``
@@ -588,6 +590,18 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
         mcz = az + (e0z + e1z) * third
         zmax = az + max(max(e0z, e1z), 0.0)
         zmin = az + min(min(e0z, e1z), 0.0)
+        ku = 0                                  # a sliver: ku x kt strips of a collapsed square (see below)
+        if kk >= 1:
+            ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0 = _sliver_grid(
+                ax, ay, az, e0x, e0y, e0z, e1x, e1y, e1z, spacing, kk)
+        if ku > 0:
+            n = _sample_sliver(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, ox, oy, r, rows, cols,
+                               z0, band, use_band, fill, want_xy, total, f, o_cell, o_x, o_y, o_z, o_top, o_face,
+                               o_w)
+            if not fill:
+                kept[f] = n
+            total += n
+            continue
         nsub = 1 if kk == 0 else kk * kk
         fk = float(max(kk, 1))
         wgt = ar / float(max(kk, 1) * max(kk, 1))
@@ -643,11 +657,83 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
     return total
 
 
+def _sliver_grid_py(ax, ay, az, e0x, e0y, e0z, e1x, e1y, e1z, spacing, kk):  # pragma: no cover - numba
+    """A sliver's collapsed-square grid: (ku, kt, P, Q, X) or ku = 0 for a face cut into kk * kk sub-triangles.
+
+    P -> Q is the face's shortest edge, X the opposite vertex; the face is
+    ``(1 - t) ((1 - u) P + u Q) + t X`` over the unit square, cut into ku x kt cells with
+    ``ku = ceil(|PQ| / spacing)``, ``kt = ceil(max(|PX|, |QX|) / spacing)``, so that no cell
+    side is longer than ``spacing``. Used when that needs at most half the ``kk * kk``
+    sub-triangles of the regular subdivision (a long thin face: a lidar ring gap).
+    """
+    bx, by, bz = ax + e0x, ay + e0y, az + e0z
+    cx, cy, cz = ax + e1x, ay + e1y, az + e1z
+    l_ab = e0x * e0x + e0y * e0y + e0z * e0z
+    l_ac = e1x * e1x + e1y * e1y + e1z * e1z
+    l_bc = (cx - bx) ** 2 + (cy - by) ** 2 + (cz - bz) ** 2
+    if l_ab <= l_ac and l_ab <= l_bc:
+        p, q, x, lq, lo = (ax, ay, az), (bx, by, bz), (cx, cy, cz), l_ab, max(l_ac, l_bc)
+    elif l_ac <= l_bc:
+        p, q, x, lq, lo = (ax, ay, az), (cx, cy, cz), (bx, by, bz), l_ac, max(l_ab, l_bc)
+    else:
+        p, q, x, lq, lo = (bx, by, bz), (cx, cy, cz), (ax, ay, az), l_bc, max(l_ab, l_ac)
+    ku = max(1, int(min(np.ceil(math.sqrt(lq) / spacing - 1e-9), float(_MAX_SUBDIVISION))))
+    kt = max(1, int(min(np.ceil(math.sqrt(lo) / spacing - 1e-9), float(_MAX_SUBDIVISION))))
+    if 2 * ku * kt > kk * kk:
+        ku = 0
+    return ku, kt, p[0], p[1], p[2], q[0], q[1], q[2], x[0], x[1], x[2]
+
+
+def _sample_sliver_py(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, ox, oy, r, rows, cols, z0, band,
+                      use_band, fill, want_xy, total, f, o_cell, o_x, o_y, o_z, o_top, o_face,
+                      o_w):  # pragma: no cover - compiled by numba
+    """Samples of a sliver (:func:`_sliver_grid_py`): one per cell (a, b) of the collapsed square, at its
+    parametric centre, carrying its exact area ``2 * ar * (1 - t_c) / (ku * kt)``; top = its highest corner.
+    Returns the number kept (and writes them from row ``total`` when ``fill``)."""
+    n = 0
+    for a in range(ku):
+        u0 = a / ku
+        u1 = (a + 1) / ku
+        uc = 0.5 * (u0 + u1)
+        for b in range(kt):
+            t0 = b / kt
+            t1 = (b + 1) / kt
+            tc = 0.5 * (t0 + t1)
+            px = (1.0 - tc) * ((1.0 - uc) * px0 + uc * qx0) + tc * xx0
+            py = (1.0 - tc) * ((1.0 - uc) * py0 + uc * qy0) + tc * xy0
+            jx = np.floor((px - ox) / r)
+            iy = np.floor((py - oy) / r)
+            if not (iy >= 0 and iy < rows and jx >= 0 and jx < cols):
+                continue
+            pz = (1.0 - tc) * ((1.0 - uc) * pz0 + uc * qz0) + tc * xz0
+            cell = int(iy * cols + jx)
+            if use_band and not (abs(pz - z0[cell]) <= band):
+                continue
+            if fill:
+                top = max(max((1.0 - t0) * ((1.0 - u0) * pz0 + u0 * qz0) + t0 * xz0,
+                              (1.0 - t0) * ((1.0 - u1) * pz0 + u1 * qz0) + t0 * xz0),
+                          max((1.0 - t1) * ((1.0 - u0) * pz0 + u0 * qz0) + t1 * xz0,
+                              (1.0 - t1) * ((1.0 - u1) * pz0 + u1 * qz0) + t1 * xz0))
+                o_cell[total + n] = cell
+                o_z[total + n] = pz
+                o_face[total + n] = f
+                o_w[total + n] = 2.0 * ar * (1.0 - tc) / (ku * kt)
+                if want_xy:
+                    o_x[total + n] = px
+                    o_y[total + n] = py
+                    o_top[total + n] = top
+            n += 1
+    return n
+
+
 @lru_cache(maxsize=1)
 def _sampler() -> Any:
     from ._numba import numba  # imported (and the kernel compiled, or loaded from numba's cache) on first use
 
-    return numba.njit(cache=True, nogil=True)(_sample_cells_py)
+    jit = numba.njit(cache=True, nogil=True)
+    globals()["_sliver_grid"] = jit(_sliver_grid_py)
+    globals()["_sample_sliver"] = jit(_sample_sliver_py)
+    return jit(_sample_cells_py)
 
 
 @dataclass(frozen=True, slots=True)
@@ -674,7 +760,8 @@ def _sample_cells(vertices: NDArray[np.float64], faces: NDArray[np.int64], spaci
     A face whose longest edge is <= spacing is one sample at its centroid, with ``top`` its
     highest corner; a longer one is cut into ``k**2`` equal sub-triangles (``k = ceil(longest /
     spacing)``, at most ``_MAX_SUBDIVISION``), each a sample at its centroid carrying
-    ``area / k**2``, with ``top`` its own highest corner. Samples come face by face: the
+    ``area / k**2``, with ``top`` its own highest corner, or, when that is a sliver, into the
+    cells of :func:`_sliver_grid_py` (each carrying its own area). Samples come face by face: the
     one-sample faces in index order, then the subdivided ones by increasing ``k`` (in index
     order within a ``k``), the sub-triangles of a face upright first. ``area`` (F,) [m^2] is
     computed from the vertices when not given; weights are floored at 1e-12 m^2 so that

@@ -28,6 +28,71 @@ directions. We
    a face iff ``A <= T_A`` and ``max(L) <= T_L``; ``"paper"`` is the literal
    ``A <= T_A or min(L) <= T_L``.
 
+Step 3 with one α is ``mesh_rule = "alpha"`` (the paper's behaviour, α = 0.2 m). The default
+``mesh_rule = "range"`` replaces it by the range-adaptive rule below.
+
+Range-adaptive edges (``mesh_rule = "range"``, the default)
+-----------------------------------------------------------
+A level vehicle lidar samples the road in rings metres apart beyond ~10 m, while a depth
+camera samples a table top every few millimetres: no single α fits both. What separates
+a surface from a gap is the **sensor's own sampling**: two adjacent beams, at a range and
+an incidence, can only produce samples so far apart. The rule (decisions beyond the paper):
+
+- **Sampling model.** At each direction u (sensor frame) the sensor's angular steps are
+  ``δ_a(u)`` along its scan lines and ``δ_e(u)`` across them (:mod:`sre.sensors`: a spinning
+  lidar's azimuth step and ring gap, a camera's pixel pitch, or a local spacing measured
+  from the returns). Voxel centroids are at most about two voxels apart whatever the
+  sensor, so both are floored at ``2 v / r`` (v = ``voxel_size``, r = the sample's range).
+- **Neighbouring samples.** An edge p-q of a view-sphere triangle is kept only if it spans
+  at most ``edge_steps`` (κ_n, default 2.5) sampling steps:
+  ``(Δaz · cos(el) / δ_a)² + (Δel / δ_e)² <= κ_n²`` (sensor-frame azimuth and elevation,
+  steps the larger of the two ends'; for an isotropic pattern ``chord(u_p, u_q) / δ``).
+  Triangles across a hole in the returns (sky, glass, a black car, out of range) span
+  more steps and are dropped.
+- **A range step a surface can give.** With ``r_p, r_q`` the ranges, ``r̄`` their mean and
+  ``φ = chord(u_p, u_q)`` their angle, a continuous surface seen at incidence θ changes the
+  range by about ``r̄ φ tan θ`` between them. The edge is kept iff ::
+
+      |r_p - r_q| <= max(r̄ φ tan θ_e,  κ_g |ρ(u_p) - ρ(u_q)|)
+                     + n_σ √2 σ_r(r̄) + √3 v
+
+  θ_e = ``edge_incidence_deg`` (80°): the steepest an edge may run along the line of sight on
+  any surface. (An edge runs at most as steeply as its face is seen, so this also keeps
+  faces seen more obliquely than 80° from taking steep edges; the faces' own limit θ_0 is
+  below. 80° rather than 85°: the two samples either side of an occluding edge, a post 3 m
+  away and the floor behind it, are adjacent beams whose edge runs at 80-85°; a surface
+  seen that obliquely off the ground is rare and sampled too sparsely to mesh anyway.)
+  ρ(u) = ``h / sin(d)``
+  is the range at which direction u meets the **level ground plane** h below the sensor
+  (d the depression of u below the horizon; capped at ``r_max``, and ``r_max`` above the
+  horizon): the most oblique surface a sensor above ground samples is the ground, and
+  there the range grows by ``|ρ(u_p) - ρ(u_q)|`` from one ring to the next (at 20 m, about
+  3 m for a VLP-16's 2° rings). This ground allowance applies only when both samples lie in
+  the ground band, at most β h above the ground plane (β = ``edge_ground_band``, 0.5): a
+  nearly horizontal strip at the sensor's own height, seen edge-on, is as consistent with a
+  table top as with a board edge joined to the wall behind it, and only the ground is
+  expected there. κ_g = ``edge_ground_factor`` (1.5) leaves room for ground
+  that falls away gently; h = ``sensor_height`` (default: the sensor origin above the base
+  origin, which stands on the ground, SPEC §0); σ_r(r) = ``range_noise`` +
+  ``range_noise_quadratic`` r² (the sensor's noise), n_σ = ``edge_noise_sigmas`` (3); √3 v:
+  how far two voxel centroids can move a range. Along a ring the ground's range does not
+  change, so a jump between a car's side and the ground beyond it is not excused there.
+- **Veils.** The face test of step 3 stays, with the limit following the ground: a face in
+  the ground band may be seen as obliquely as ``tan θ <= max(tan θ_0, κ_g · tan θ_ground)``,
+  θ_ground the ground plane's incidence along the face's line of sight (``cos θ_ground =
+  sin d``); any other face as step 3 says (θ_0 = ``max_incidence_deg``, 85°).
+- **α** is then an optional hard cap (``alpha``, default None = none): with it, a triangle
+  must also pass the enclosing-ball test of step 3. The refinement thresholds T_A and T_L
+  default to no limit under this rule (``max_face_area``, ``max_face_edge`` set them).
+
+What it gives (tests in ``tests/sre/test_range_mesh.py``): flat ground seen by a ray-cast
+HDL-64E, VLP-16 or OS1-128 at its mounting height is meshed ring to ring out to 30 m and
+beyond, a wall or a car-sized box is never joined to the ground across its depth jump,
+and the close-range cases of the paper mesh as they did with α = 0.2 m. Its limits: a
+sensor mounted below the base origin, or ground falling away faster than κ_g allows,
+gets no ground allowance (those faces are dropped, as with α); a jump smaller than the
+allowance (at 30 m along a ring, about 0.7 m for a 0.2° step) is joined.
+
 Cost: the hull is O(n log n); everything else is vectorised O(n). Clouds fused from
 several viewpoints are outside this construction's guarantees (any origin still gives a
 single sheet, but surfaces hidden from it are lost).
@@ -37,15 +102,17 @@ Faces are wound so that their normal ``(v2 - v1) x (v3 - v1)`` points towards th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, QhullError
 
 
-__all__ = ["Mesh", "view_sphere_mesh", "view_sphere_mesh_geometry", "refine_faces", "face_geometry", "FaceGeometry"]
+__all__ = ["Mesh", "EdgeRule", "view_sphere_mesh", "view_sphere_mesh_geometry", "refine_faces", "face_geometry",
+           "FaceGeometry"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,6 +149,100 @@ def face_geometry(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> Fa
     return FaceGeometry(normal=normal, area=0.5 * twice_area, centroid=(v1 + v2 + v3) / 3.0, edges=edges)
 
 
+@dataclass(frozen=True)
+class EdgeRule:
+    """The range-adaptive edge rule's inputs (module docstring, "Range-adaptive edges").
+
+    ``sampling`` has ``angular_steps(directions_sensor (N, 3), triangles (T, 3)) -> (δ_a, δ_e)``
+    [rad] (a :class:`sre.sensors.SensorModel`); ``world_to_sensor`` (3, 3) rotates world
+    directions into the sensor frame (``R_world_sensor.T``). Lengths in metres.
+    """
+
+    sampling: Any
+    world_to_sensor: NDArray[np.float64]
+    ground_height: float            # h: the sensor origin above the level ground plane [m]; <= 0: no ground
+    steps: float = 2.5              # κ_n
+    ground_factor: float = 1.5      # κ_g
+    ground_band: float = 0.5        # β: ground-like when at most β·h above the ground plane
+    noise_sigmas: float = 3.0       # n_σ
+    edge_incidence_deg: float = 80.0  # θ_e: steepest range step of an edge off the ground [deg]
+    range_noise: float = 0.0        # σ_r at zero range [m]
+    range_noise_quadratic: float = 0.0  # σ_r grows by this * r**2 [1/m]
+    voxel_size: float = 0.0         # v [m]
+    max_range: float = 100.0        # cap of the ground range ρ [m]
+
+    def table(self, points: NDArray[np.float64], origin: NDArray[np.float64],
+              triangles: NDArray[np.int64] | None) -> NDArray[np.float64]:
+        """(N, 8) per-sample columns of the kernel: range, ground range ρ, sensor azimuth, elevation,
+        cos(elevation), δ_a, δ_e (both floored at 2 v / r), in the ground band (1/0) [m, rad]."""
+        from ._delaunay import (VX_AZIMUTH, VX_COLUMNS, VX_COS_ELEVATION, VX_ELEVATION, VX_GROUND_RANGE, VX_ON_GROUND,
+                                VX_RANGE, VX_STEP_AZ, VX_STEP_EL)
+
+        d = np.asarray(points, dtype=np.float64) - origin
+        r = np.maximum(np.sqrt(np.einsum("ij,ij->i", d, d)), 1e-12)
+        u = d / r[:, None]
+        us = u @ np.asarray(self.world_to_sensor, dtype=np.float64).T
+        el = np.arcsin(np.clip(us[:, 2], -1.0, 1.0))
+        da, de = self.sampling.angular_steps(us, triangles)
+        floor = 2.0 * self.voxel_size / r
+        out = np.empty((len(r), VX_COLUMNS))
+        out[:, VX_RANGE] = r
+        s = -u[:, 2]
+        if self.ground_height > 0:
+            with np.errstate(divide="ignore"):
+                out[:, VX_GROUND_RANGE] = np.where(s > 0, np.minimum(self.ground_height / s, self.max_range),
+                                                   self.max_range)
+        else:
+            out[:, VX_GROUND_RANGE] = 0.0
+        out[:, VX_AZIMUTH] = np.arctan2(us[:, 1], us[:, 0])
+        out[:, VX_ELEVATION] = el
+        out[:, VX_COS_ELEVATION] = np.cos(el)
+        out[:, VX_STEP_AZ] = np.maximum(da, floor)
+        out[:, VX_STEP_EL] = np.maximum(de, floor)
+        out[:, VX_ON_GROUND] = (d[:, 2] <= self.band_top) if self.ground_height > 0 else 0.0
+        return out
+
+    @property
+    def band_top(self) -> float:
+        """Top of the ground band relative to the sensor origin, along world z [m]: ``-(1 - β) h``."""
+        return -(1.0 - self.ground_band) * self.ground_height
+
+    def params(self, max_incidence_deg: float) -> NDArray[np.float64]:
+        """The kernel's scalars (``sre._delaunay.RP_*``) for the faces' base incidence limit θ_0 [deg]."""
+        tan0 = math.tan(math.radians(max_incidence_deg)) if max_incidence_deg < 90.0 else 1e300
+        root2 = math.sqrt(2.0)
+        return np.array([self.steps ** 2, self.ground_factor,
+                         self.noise_sigmas * root2 * self.range_noise + math.sqrt(3.0) * self.voxel_size,
+                         self.noise_sigmas * root2 * self.range_noise_quadratic, tan0, self.ground_height,
+                         self.band_top, math.tan(math.radians(min(self.edge_incidence_deg, 89.999)))])
+
+
+def _edge_rule_reference(pts: NDArray[np.float64], o: NDArray[np.float64], tri: NDArray[np.int64],
+                         vx: NDArray[np.float64], rp: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Which triangles pass the range rule on all three edges (numpy; the kernel's ``_edge_ok``)."""
+    from ._delaunay import (RP_GROUND, RP_NOISE0, RP_NOISE2, RP_STEPS2, RP_TAN_EDGE, VX_AZIMUTH, VX_COS_ELEVATION,
+                            VX_ELEVATION, VX_GROUND_RANGE, VX_ON_GROUND, VX_RANGE, VX_STEP_AZ, VX_STEP_EL)
+
+    u = (pts - o) / vx[:, VX_RANGE, None]
+    ok = np.ones(len(tri), dtype=bool)
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        i, j = tri[:, a], tri[:, b]
+        chord = np.linalg.norm(u[i] - u[j], axis=1)
+        da = np.maximum(vx[i, VX_STEP_AZ], vx[j, VX_STEP_AZ])
+        de = np.maximum(vx[i, VX_STEP_EL], vx[j, VX_STEP_EL])
+        daz = (vx[i, VX_AZIMUTH] - vx[j, VX_AZIMUTH] + np.pi) % (2.0 * np.pi) - np.pi
+        ce = 0.5 * (vx[i, VX_COS_ELEVATION] + vx[j, VX_COS_ELEVATION])
+        n2 = np.where(da == de, (chord / da) ** 2,
+                      (daz * ce / da) ** 2 + ((vx[i, VX_ELEVATION] - vx[j, VX_ELEVATION]) / de) ** 2)
+        rb = 0.5 * (vx[i, VX_RANGE] + vx[j, VX_RANGE])
+        ground = (vx[i, VX_ON_GROUND] > 0) & (vx[j, VX_ON_GROUND] > 0)
+        allow = np.maximum(rb * chord * rp[RP_TAN_EDGE], np.where(
+            ground, rp[RP_GROUND] * np.abs(vx[i, VX_GROUND_RANGE] - vx[j, VX_GROUND_RANGE]), 0.0))
+        ok &= (n2 <= rp[RP_STEPS2]) & (np.abs(vx[i, VX_RANGE] - vx[j, VX_RANGE])
+                                       <= allow + rp[RP_NOISE0] + rp[RP_NOISE2] * rb * rb)
+    return ok
+
+
 def _enclosing_radius(edges: NDArray[np.float64], area: NDArray[np.float64]) -> NDArray[np.float64]:
     """Radius of the smallest ball enclosing each triangle [m]."""
     a2 = edges ** 2
@@ -93,15 +254,17 @@ def _enclosing_radius(edges: NDArray[np.float64], area: NDArray[np.float64]) -> 
 
 
 def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
-                     max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast") -> Mesh:
+                     max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast",
+                     edge_rule: EdgeRule | None = None) -> Mesh:
     """Single-sheet mesh of points seen from ``origin`` (see :func:`view_sphere_mesh_geometry`)."""
-    return view_sphere_mesh_geometry(points, origin, alpha, max_incidence_deg, implementation)[0]
+    return view_sphere_mesh_geometry(points, origin, alpha, max_incidence_deg, implementation,
+                                     edge_rule=edge_rule)[0]
 
 
 def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
                               max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast",
                               refine: tuple[float, float, Literal["strict", "paper"]] | None = None,
-                              threads: int = 1) -> tuple[Mesh, FaceGeometry]:
+                              threads: int = 1, edge_rule: EdgeRule | None = None) -> tuple[Mesh, FaceGeometry]:
     """Single-sheet mesh of points seen from ``origin``, keeping triangles of enclosing radius <= alpha.
 
     Parameters
@@ -111,9 +274,10 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     origin : (3,) array
         The sensor origin [m] in the same frame.
     alpha : float
-        Largest enclosing-ball radius of a kept triangle [m].
+        Largest enclosing-ball radius of a kept triangle [m]; ``math.inf``: no cap.
     max_incidence_deg : float
         Largest angle between a kept triangle's normal and its line of sight [deg]; 90 keeps all.
+        With ``edge_rule``, the base limit θ_0 that the ground plane may widen (module docstring).
     implementation : {'fast', 'reference'}
         'fast': a numba Delaunay triangulation (incremental insertion) of a stereographic
         projection of the directions (:mod:`sre._delaunay`); 'reference': qhull's convex hull
@@ -124,6 +288,8 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     threads : int
         Threads for the fast path's triangulation (>= 2: two halves at once, the same faces up
         to ties). The face pass always uses numba's threads.
+    edge_rule : EdgeRule, optional
+        The range-adaptive rule (module docstring); every edge of a kept triangle passes it.
 
     Returns
     -------
@@ -165,8 +331,11 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
 
         cos_inc = float(np.cos(np.radians(max_incidence_deg))) if max_incidence_deg < 90.0 else 0.0
         max_area, max_edge, rule = (np.inf, np.inf, None) if refine is None else refine
+        table = rp = None
+        if edge_rule is not None:
+            table, rp = edge_rule.table(pts, o, tri), edge_rule.params(max_incidence_deg)
         faces, normal, area, centroid, edges = lift_and_filter(pts, np.ascontiguousarray(tri), o, float(alpha),
-                                                               cos_inc, max_area, max_edge, rule)
+                                                               cos_inc, max_area, max_edge, rule, table, rp)
         return Mesh(vertices=pts, faces=faces), FaceGeometry(normal=normal, area=area, centroid=centroid,
                                                              edges=edges)
     # Cheap pre-filter: a triangle within an α-ball has no side longer than 2α.
@@ -174,15 +343,28 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     longest2 = np.maximum(np.maximum(((v[:, 1] - v[:, 0]) ** 2).sum(1), ((v[:, 2] - v[:, 0]) ** 2).sum(1)),
                           ((v[:, 2] - v[:, 1]) ** 2).sum(1))
     tri = tri[longest2 <= 4.0 * alpha * alpha]
+    if edge_rule is not None:
+        rp = edge_rule.params(max_incidence_deg)
+        tri = tri[_edge_rule_reference(pts, o, tri, edge_rule.table(pts, o, tri), rp)]
     if len(tri) == 0:
         return empty
     geo = face_geometry(pts, tri)
     keep = (geo.area > 0) & (_enclosing_radius(geo.edges, geo.area) <= alpha)
     sight = o - geo.centroid
     towards = np.einsum("ij,ij->i", geo.normal, sight)
-    if max_incidence_deg < 90.0:
-        cos_incidence = np.abs(towards) / np.maximum(np.linalg.norm(sight, axis=1), 1e-12)
-        keep &= cos_incidence >= np.cos(np.radians(max_incidence_deg))
+    dist = np.maximum(np.linalg.norm(sight, axis=1), 1e-12)
+    if edge_rule is not None:
+        from ._delaunay import RP_BAND_TOP, RP_GROUND, RP_HEIGHT, RP_TAN0
+
+        s = sight[:, 2] / dist
+        tan_lim = np.full(len(s), rp[RP_TAN0])
+        if rp[RP_HEIGHT] > 0 and rp[RP_GROUND] > 0:
+            down = (s > 1e-9) & (geo.centroid[:, 2] - o[2] <= rp[RP_BAND_TOP])
+            tan_lim[down] = np.maximum(tan_lim[down], rp[RP_GROUND] * np.sqrt(np.maximum(1.0 - s[down] ** 2, 0.0))
+                                       / s[down])
+        keep &= np.abs(towards) / dist >= 1.0 / np.sqrt(1.0 + tan_lim ** 2)
+    elif max_incidence_deg < 90.0:
+        keep &= np.abs(towards) / dist >= np.cos(np.radians(max_incidence_deg))
     tri, towards = tri[keep], towards[keep]
     flip = towards < 0
     tri[flip] = tri[flip][:, [0, 2, 1]]

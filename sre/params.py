@@ -5,8 +5,11 @@ One name everywhere: the ``params`` key of :func:`sre.analyze`, the field of
 error (:class:`~sre.errors.InvalidParameterError`), never silently ignored.
 
 >>> p = Params.from_mapping({"voxel_size": 0.05})
->>> p.voxel_size, p.face_edge_limit
-(0.05, 0.4)
+>>> p.voxel_size, p.mesh_rule, p.face_edge_limit    # the range-adaptive mesh: no fixed edge limit
+(0.05, 'range', inf)
+>>> p = Params.from_mapping({"mesh_rule": "alpha"})   # the paper's: alpha = 0.2 m, T_L = 2 alpha, T_A = 0.05 m^2
+>>> p.alpha_m, p.face_edge_limit, p.face_area_limit
+(0.2, 0.4, 0.05)
 >>> Params().h_box_m  # Eq. 8 with the defaults: 2 * 2.0 * tan((20 + 63.5) / 2 deg)
 3.5701...
 """
@@ -19,7 +22,12 @@ from typing import Any, Literal, Mapping
 
 from .errors import InvalidParameterError
 
-__all__ = ["Params", "PARAM_DOCS"]
+__all__ = ["Params", "PARAM_DOCS", "PAPER_ALPHA_M", "PAPER_MAX_FACE_AREA_M2"]
+
+#: The α of ``mesh_rule="alpha"`` when ``alpha`` is None [m] (SPEC §2's default).
+PAPER_ALPHA_M = 0.2
+#: T_A of ``mesh_rule="alpha"`` when ``max_face_area`` is None [m^2] (SPEC §2's default).
+PAPER_MAX_FACE_AREA_M2 = 0.05
 
 
 def _p(default: Any, unit: str, spec: str, doc: str) -> Any:
@@ -44,12 +52,17 @@ class Params:
     voxel_mode: Literal["centroid", "round"] = _p(
         "centroid", "", "§1", "'centroid': mean of a voxel's points; 'round': the paper's lattice point.")
     # §2: mesh and face refinement
-    alpha: float = _p(0.2, "m", "§2", "Largest enclosing-ball radius of a kept triangle (the α of the α-complex).")
+    alpha: float | None = _p(
+        None, "m", "§2", "Hard cap on a kept triangle's enclosing-ball radius (the α of the α-complex); None = no cap "
+        "with mesh_rule 'range', 0.2 with mesh_rule 'alpha'.")
     max_incidence_deg: float = _p(
         85.0, "deg", "§2", "Drop faces seen more obliquely than this (angle between normal and line of sight): "
         "depth-discontinuity 'veils' between objects; 90 keeps all.")
-    max_face_area: float = _p(0.05, "m^2", "§2", "Face refinement threshold T_A (Eq. 4).")
-    max_face_edge: float | None = _p(None, "m", "§2", "Face refinement threshold T_L (Eq. 5); None = 2·alpha.")
+    max_face_area: float | None = _p(
+        None, "m^2", "§2", "Face refinement threshold T_A (Eq. 4); None = 0.05 with mesh_rule 'alpha', no limit with "
+        "'range'.")
+    max_face_edge: float | None = _p(
+        None, "m", "§2", "Face refinement threshold T_L (Eq. 5); None = 2·alpha (no limit when alpha is None).")
     refine_rule: Literal["strict", "paper"] = _p(
         "strict", "", "§2", "'strict': keep iff A <= T_A and max(L) <= T_L; 'paper': A <= T_A or min(L) <= T_L.")
     # §3: slope
@@ -90,10 +103,40 @@ class Params:
         "its overhead content) shows the surface is gone.")
     ray_end_margin: float = _p(
         0.3, "m", "§9", "The last part of each ray before its return never clears a cell (noise at the hit).")
+    # §2-3 range-adaptive mesh (sre.mesh, sre.sensors): the per-edge rule and the normal footprint
+    mesh_rule: Literal["range", "alpha"] = _p(
+        "range", "", "§2", "'range': an edge is kept when it joins neighbouring samples of the sensor and its range "
+        "step fits what a surface seen at that range and incidence gives (sre.mesh); 'alpha': the paper's single "
+        "alpha (0.2 m unless set).")
+    edge_steps: float = _p(
+        2.5, "steps", "§2", "Largest angular extent of a kept edge, in the sensor's sampling steps (its azimuth "
+        "step and ring gap, or pixel pitch), floored at 2·voxel_size / range.")
+    edge_ground_factor: float = _p(
+        1.5, "", "§2", "A kept edge's range step may be this many times what the level ground plane under the "
+        "sensor would give between its two directions; 0 = no ground allowance.")
+    edge_incidence_deg: float = _p(
+        80.0, "deg", "§2", "Steepest an edge may run along the line of sight off the ground, as an incidence angle: "
+        "|r_p - r_q| <= mean range · angle · tan(this) (plus the ground and noise allowances).")
+    edge_ground_band: float = _p(
+        0.5, "", "§2", "The ground allowance applies to samples at most this fraction of the sensor height above the "
+        "ground plane (the ground and what lies near it, not a table at the sensor's own height).")
+    edge_noise_sigmas: float = _p(
+        3.0, "sigma", "§2", "Range noise allowance of an edge's range step, in sigma_r of the difference of two "
+        "ranges (plus sqrt(3)·voxel_size).")
+    sensor_height: float | None = _p(
+        None, "m", "§2", "Height of the sensor origin above the ground plane of the edge rule; None = above the "
+        "base origin (on the ground, SPEC §0), along world z.")
+    range_noise_quadratic: float = _p(
+        0.0, "1/m", "§2, §9", "Depth-dependent range noise: sigma_r(r) = range_noise + range_noise_quadratic·r² "
+        "(depth cameras; 0 for lidars).")
+    normal_scale: float = _p(
+        0.5, "", "§3", "The normal-averaging radius of a face is at least this times its longest edge (rounded up "
+        "to normal_radius·2^k), so that sparse far samples are averaged over their own footprint; 0 = "
+        "normal_radius everywhere.")
 
     def __post_init__(self) -> None:
-        positive = ["voxel_size", "alpha", "max_face_area", "l_box", "plane_cell",
-                    "visibility_cone_deg", "r_max", "change_gate"]
+        positive = ["voxel_size", "l_box", "plane_cell", "visibility_cone_deg", "r_max", "change_gate",
+                    "edge_steps"]
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool)
@@ -102,13 +145,15 @@ class Params:
         non_negative = ["r_min", "normal_radius", "d_box", "safety_margin", "max_ground_gap",
                         "max_step", "fov_deg", "head_tilt_range_deg", "visibility_tolerance",
                         "range_noise", "angular_noise_deg", "height_process_noise", "ray_clear_margin",
-                        "ray_end_margin"]
+                        "ray_end_margin", "edge_ground_factor", "edge_ground_band", "edge_noise_sigmas", "range_noise_quadratic",
+                        "normal_scale"]
         for name in non_negative:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool)
                     and math.isfinite(value) and value >= 0):
                 raise InvalidParameterError(f"`{name}` must be a finite number >= 0, got {value!r}", field=name)
-        for name in ["max_face_edge", "centroid_alpha", "h_box", "w_box"]:
+        for name in ["alpha", "max_face_area", "max_face_edge", "centroid_alpha", "h_box", "w_box",
+                     "sensor_height"]:
             value = getattr(self, name)
             if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise InvalidParameterError(f"`{name}` must be None or a finite number > 0, got {value!r}", field=name)
@@ -118,11 +163,12 @@ class Params:
             raise InvalidParameterError("`fov_deg` + `head_tilt_range_deg` must be < 180 for Eq. 8", field="fov_deg")
         if not (isinstance(self.threads, int) and not isinstance(self.threads, bool) and 1 <= self.threads <= 64):
             raise InvalidParameterError(f"`threads` must be an integer in 1..64, got {self.threads!r}", field="threads")
-        if not (isinstance(self.max_incidence_deg, (int, float)) and 0 < self.max_incidence_deg <= 90):
-            raise InvalidParameterError(f"`max_incidence_deg` must be in (0, 90], got {self.max_incidence_deg!r}",
-                                        field="max_incidence_deg")
+        for name in ("max_incidence_deg", "edge_incidence_deg"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value <= 90):
+                raise InvalidParameterError(f"`{name}` must be in (0, 90], got {value!r}", field=name)
         choices = {"voxel_mode": ("centroid", "round"), "refine_rule": ("strict", "paper"),
-                   "unknown_policy": ("block", "ignore"),
+                   "unknown_policy": ("block", "ignore"), "mesh_rule": ("range", "alpha"),
                    "implementation": ("fast", "reference")}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -131,14 +177,32 @@ class Params:
 
     # Derived values (the None defaults resolved).
     @property
+    def alpha_m(self) -> float:
+        """α in metres: ``alpha``, else 0.2 with ``mesh_rule="alpha"`` and +inf (no cap) with ``"range"``."""
+        if self.alpha is not None:
+            return self.alpha
+        return PAPER_ALPHA_M if self.mesh_rule == "alpha" else math.inf
+
+    @property
     def face_edge_limit(self) -> float:
-        """T_L in metres: ``max_face_edge`` or 2·alpha."""
-        return self.max_face_edge if self.max_face_edge is not None else 2.0 * self.alpha
+        """T_L in metres: ``max_face_edge`` or 2·α (+inf without α)."""
+        return self.max_face_edge if self.max_face_edge is not None else 2.0 * self.alpha_m
+
+    @property
+    def face_area_limit(self) -> float:
+        """T_A in m²: ``max_face_area``, else 0.05 with ``mesh_rule="alpha"`` and +inf with ``"range"``."""
+        if self.max_face_area is not None:
+            return self.max_face_area
+        return PAPER_MAX_FACE_AREA_M2 if self.mesh_rule == "alpha" else math.inf
 
     @property
     def centroid_alpha_m(self) -> float:
-        """α of the centroid mesh in metres."""
-        return self.centroid_alpha if self.centroid_alpha is not None else self.alpha
+        """α of the centroid mesh in metres (+inf: no cap)."""
+        return self.centroid_alpha if self.centroid_alpha is not None else self.alpha_m
+
+    def range_noise_at(self, r: Any) -> Any:
+        """sigma_r(r) = range_noise + range_noise_quadratic·r² [m] at range(s) r [m]."""
+        return self.range_noise + self.range_noise_quadratic * r * r
 
     @property
     def h_box_m(self) -> float:

@@ -24,6 +24,7 @@ from .plane import FieldOfView, VirtualPlane, virtual_plane
 from .report import build_report
 from .robot import RobotProfile
 from .roughness import face_roughness
+from .sensors import SensorModel, edge_rule_for, get_sensor, params_for, resolve_sensor
 from .slope import slope_deg, smooth_normals
 from .transform import heading_frame, pose_to_matrix, transform_points
 from .voxel import VoxelResult, range_mask, voxel_filter
@@ -59,6 +60,7 @@ class Analysis:
     plane: VirtualPlane                   # §5-6
     modes: list[ModeResult]               # §7, in the robot's order of preference
     recommended_mode: str | None
+    sensor: SensorModel | None = None     # the sensor model used: named (sre.sensors) or estimated from the returns
     grid: dict[str, Any] | None = None    # layer grid metadata (sre.layers)
     layers: dict[str, NDArray[Any]] = field(default_factory=dict)
     timings_ms: dict[str, float] = field(default_factory=dict)
@@ -150,7 +152,7 @@ class _Clock:
 def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, direction: float | None = None,
             robot: RobotProfile | Mapping[str, Any] | list[Any] | None = None,
             params: Params | Mapping[str, Any] | None = None, grid: Mapping[str, Any] | bool | None = None,
-            sensor_fov: Mapping[str, Any] | None = None) -> Analysis:
+            sensor_fov: Mapping[str, Any] | None = None, sensor: str | SensorModel | None = None) -> Analysis:
     """Run the SRE pipeline (SPEC §0-7, plus gridded layers) on one scan.
 
     Parameters
@@ -176,7 +178,14 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     sensor_fov : mapping or (R, 3) array_like, optional
         The field of view the sensor scanned, in the sensor frame: its ray directions (every
         ray, hit or not; e.g. ``scenes.SpinningLidar().directions()``), or ``{"elevation_deg":
-        (lo, hi), "azimuth_deg": (lo, hi)}`` [deg]; default: estimated from the returns (SPEC §6).
+        (lo, hi), "azimuth_deg": (lo, hi)}`` [deg]; default: the named sensor's, else estimated from the
+        returns (SPEC §6).
+    sensor : str or SensorModel, optional
+        The sensor, by name (``sre.sensors.SENSOR_NAMES``: "vlp16", "hdl64", "os1_128", "kinect_v1", ...)
+        or as a model. It sets the range limits, noise figures and field of view (params the caller
+        sets win) and the sampling the range-adaptive mesh expects (SPEC §2, :mod:`sre.mesh`).
+        Default: its rings and azimuth step are estimated from the returns (``Analysis.sensor``
+        and the report's ``sensor`` say what was estimated).
 
     Returns
     -------
@@ -192,7 +201,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     clock = _Clock()
     t_start = time.perf_counter()
     with clock.stage("transform"):
-        p = Params.from_mapping(params)
+        named = get_sensor(sensor) if sensor is not None else None
+        p = params_for(named, params)
         rob = RobotProfile.from_any(robot)
         spec = None
         if grid is not False:
@@ -213,12 +223,15 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         pts_s = pts[kept]
         pts_w = transform_points(T_ws, pts_s)
         origin = T_ws[:3, 3].copy()
+        model = resolve_sensor(named, pts_s)
+        edge_rule = edge_rule_for(model, p, T_wb, T_ws) if p.mesh_rule == "range" else None
     with clock.stage("voxel"):
         vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode)
 
     def plane_and_modes() -> tuple[FieldOfView, VirtualPlane, list[ModeResult]]:
         with clock.stage("plane"):
-            fov = fov_given if fov_given is not None else FieldOfView.from_returns(pts_s)
+            fov = fov_given if fov_given is not None else (
+                FieldOfView.from_returns(pts_s) if named is None else model.field_of_view(pts_s))
             plane = virtual_plane(vox.points, T_wh, T_ws, p, fov)
         with clock.stage("ellipse"):
             return fov, plane, place_modes(plane, rob, p)
@@ -227,8 +240,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         with clock.stage("roughness"):
             c_edge = 2.0 * p.centroid_alpha_m if p.max_face_edge is None else p.max_face_edge
             return view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
-                                             p.implementation, (p.max_face_area, c_edge, p.refine_rule),
-                                             threads=p.threads - 1)[0]
+                                             p.implementation, (p.face_area_limit, c_edge, p.refine_rule),
+                                             threads=p.threads - 1, edge_rule=edge_rule)[0]
 
     # The virtual plane and the ellipses need only the cloud, the centroid mesh only the face
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
@@ -242,13 +255,14 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
           else _InlineExecutor()) as pool:
         planes = pool.submit(plane_and_modes)
         with clock.stage("mesh"):
-            mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha, p.max_incidence_deg, p.implementation,
-                                                  (p.max_face_area, p.face_edge_limit, p.refine_rule),
-                                                  threads=p.threads - 1)
+            mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha_m, p.max_incidence_deg, p.implementation,
+                                                  (p.face_area_limit, p.face_edge_limit, p.refine_rule),
+                                                  threads=p.threads - 1, edge_rule=edge_rule)
             normal_raw, area, centroid = geo.normal, geo.area, geo.centroid
         c_meshes = pool.submit(centroid_mesh, centroid)
         with clock.stage("slope"):
-            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation)
+            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, p.normal_scale,
+                                    geo.edges.max(axis=1, initial=0.0))
             slope = slope_deg(normal)
         if spec is not None:
             with clock.stage("layers"):
@@ -268,7 +282,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
             mesh=mesh, face_normal_raw=normal_raw, face_normal=normal, face_area_m2=area, face_centroid=centroid,
             face_slope_deg=slope, centroid_mesh=c_mesh,
             centroid_vertex_face=np.arange(len(centroid), dtype=np.int64), face_roughness=rough,
-            face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=modes, recommended_mode=recommended)
+            face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=modes, recommended_mode=recommended,
+            sensor=model)
 
         def report() -> dict[str, Any]:
             with clock.stage("report"):

@@ -92,5 +92,6 @@ def build_report(a: "Analysis") -> dict[str, Any]:
         },
         "modes": modes,
         "recommended_mode": a.recommended_mode,
+        "sensor": a.sensor.describe() if a.sensor is not None else None,
         "timings_ms": {k: round(v, 3) for k, v in a.timings_ms.items()},
     }

@@ -321,8 +321,22 @@ class SpinningLidar:
     min_range_m: float = 0.3
     max_range_m: float = 100.0
     tilts_deg: tuple[float, ...] = (0.0,)
+    ring_elevations_deg: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.ring_elevations_deg is not None:
+            el = self.ring_elevations_deg
+            if isinstance(el, (str, bytes)) or not hasattr(el, "__len__") or len(el) == 0:
+                raise InvalidInputError(f"`ring_elevations_deg` must be a non-empty tuple of angles, got {el!r}",
+                                        field="ring_elevations_deg")
+            e = tuple(sorted(_real("ring_elevations_deg", x) for x in el))
+            if len(set(e)) != len(e):
+                raise InvalidInputError("`ring_elevations_deg` must not repeat an elevation",
+                                        field="ring_elevations_deg")
+            object.__setattr__(self, "ring_elevations_deg", e)
+            object.__setattr__(self, "rings", len(e))
+            object.__setattr__(self, "fov_down_deg", e[0])
+            object.__setattr__(self, "fov_up_deg", e[-1])
         _count("rings", self.rings)
         up, down = _real("fov_up_deg", self.fov_up_deg), _real("fov_down_deg", self.fov_down_deg)
         if not -90.0 <= down <= up <= 90.0:
@@ -347,6 +361,8 @@ class SpinningLidar:
     @property
     def elevations_deg(self) -> NDArray[np.float64]:
         """(rings,) ring elevations [deg], bottom ring first."""
+        if self.ring_elevations_deg is not None:
+            return np.array(self.ring_elevations_deg)
         if self.rings == 1:
             return np.array([0.5 * (self.fov_down_deg + self.fov_up_deg)])
         return np.linspace(self.fov_down_deg, self.fov_up_deg, self.rings)

@@ -497,8 +497,46 @@ def test_empty_mesh_gives_all_unknown():
 
 # --------------------------------------------------------------------------- face sampling kernel
 
+def _reference_sliver(a, e0, e1, spacing, kk, ar):
+    """Samples of one face by the sliver scheme of ``sre.layers._sliver_grid_py`` (None if not a sliver)."""
+    ax, ay, az = a
+    e0x, e0y, e0z = e0
+    e1x, e1y, e1z = e1
+    bx, by, bz = ax + e0x, ay + e0y, az + e0z
+    cx, cy, cz = ax + e1x, ay + e1y, az + e1z
+    l_ab = e0x * e0x + e0y * e0y + e0z * e0z
+    l_ac = e1x * e1x + e1y * e1y + e1z * e1z
+    l_bc = (cx - bx) ** 2 + (cy - by) ** 2 + (cz - bz) ** 2
+    if l_ab <= l_ac and l_ab <= l_bc:
+        p, q, x, lq, lo = (ax, ay, az), (bx, by, bz), (cx, cy, cz), l_ab, max(l_ac, l_bc)
+    elif l_ac <= l_bc:
+        p, q, x, lq, lo = (ax, ay, az), (cx, cy, cz), (bx, by, bz), l_ac, max(l_ab, l_bc)
+    else:
+        p, q, x, lq, lo = (bx, by, bz), (cx, cy, cz), (ax, ay, az), l_bc, max(l_ab, l_ac)
+    ku = max(1, int(min(np.ceil(np.sqrt(lq) / spacing - 1e-9), 256.0)))
+    kt = max(1, int(min(np.ceil(np.sqrt(lo) / spacing - 1e-9), 256.0)))
+    if 2 * ku * kt > kk * kk:
+        return None
+    pts, tops, weights = [], [], []
+
+    def at(k, u, t):
+        return (1.0 - t) * ((1.0 - u) * p[k] + u * q[k]) + t * x[k]
+
+    for ia in range(ku):
+        u0, u1 = ia / ku, (ia + 1) / ku
+        uc = 0.5 * (u0 + u1)
+        for ib in range(kt):
+            t0, t1 = ib / kt, (ib + 1) / kt
+            tc = 0.5 * (t0 + t1)
+            pts.append((at(0, uc, tc), at(1, uc, tc), at(2, uc, tc)))
+            tops.append(max(max(at(2, u0, t0), at(2, u1, t0)), max(at(2, u0, t1), at(2, u1, t1))))
+            weights.append(2.0 * ar * (1.0 - tc) / (ku * kt))
+    return np.array(pts).T, np.array(tops), np.array(weights)
+
+
 def _reference_samples(vertices, faces, spacing, area=None, with_top=True):
-    """The vectorised numpy sampling that ``sre.layers._sample_cells`` replaced (all samples, in order)."""
+    """The vectorised numpy sampling that ``sre.layers._sample_cells`` replaced (all samples, in order),
+    with long thin faces (slivers) sampled by the collapsed-square scheme of ``_sliver_grid_py``."""
     vt, ft = np.ascontiguousarray(vertices.T), np.ascontiguousarray(faces.T)
     a = np.take(vt, ft[0], axis=1)
     e0, e1 = np.take(vt, ft[1], axis=1) - a, np.take(vt, ft[2], axis=1) - a
@@ -518,18 +556,26 @@ def _reference_samples(vertices, faces, spacing, area=None, with_top=True):
     big = np.flatnonzero(big)
     k = np.minimum(np.ceil(np.sqrt(longest2[big]) / spacing - 1e-9), 256).astype(np.int64)
     for kk in np.unique(k):
-        sel = big[k == kk]
         i, j = np.meshgrid(np.arange(kk), np.arange(kk), indexing="ij")
         up, down = (i + j) <= kk - 1, (i + j) <= kk - 2
         u = np.concatenate([(i[up] + 1 / 3) / kk, (i[down] + 2 / 3) / kk])
         w = np.concatenate([(j[up] + 1 / 3) / kk, (j[down] + 2 / 3) / kk])
-        p = a[:, sel, None] + u[None, None, :] * e0[:, sel, None] + w[None, None, :] * e1[:, sel, None]
-        parts.append(p.reshape(3, -1))
         isup = np.arange(u.size) < kk * (kk + 1) // 2
-        rise = np.where(isup[None, :], (zmax[sel] - c[2, sel])[:, None], (c[2, sel] - zmin[sel])[:, None]) / kk
-        tops.append((p[2] + rise).reshape(-1))
-        idx.append(np.repeat(sel, u.size))
-        weight.append(np.repeat(area[sel] / (kk * kk), u.size))
+        for f in big[k == kk]:                                       # faces of one k in index order
+            sliver = _reference_sliver(a[:, f], e0[:, f], e1[:, f], spacing, int(kk), area[f])
+            if sliver is not None:
+                p, top, wt = sliver
+                parts.append(p)
+                tops.append(top if with_top else p[2])
+                idx.append(np.full(wt.size, f))
+                weight.append(wt)
+                continue
+            p = a[:, f, None] + u[None, :] * e0[:, f, None] + w[None, :] * e1[:, f, None]
+            parts.append(p)
+            rise = np.where(isup, zmax[f] - c[2, f], c[2, f] - zmin[f]) / kk
+            tops.append(p[2] + rise)
+            idx.append(np.full(u.size, f))
+            weight.append(np.full(u.size, area[f] / (kk * kk)))
     pts = np.concatenate(parts, axis=1)
     return pts, np.concatenate(tops), np.concatenate(idx), np.concatenate(weight)
 
@@ -544,6 +590,9 @@ def test_sample_cells_matches_the_numpy_reference_bit_for_bit(spacing, given_are
     corners[0] = [[-20.0, 0.0, 0.0], [20.0, 0.3, 0.5], [0.0, -0.4, 1.0]]               # k capped at 256
     corners[1:4] = rng.uniform(-2.0, 2.0, (3, 3, 3))                                   # a few long ones
     corners[4:24, 1] = corners[4:24, 0]                                                # degenerate faces
+    corners[24] = [[-0.8, -0.5, 0.0], [1.2, 0.4, 0.3], [-0.78, -0.47, 0.01]]            # slivers: a lidar
+    corners[25] = [[1.0, -0.9, 0.2], [-0.9, 0.5, -0.1], [-0.92, 0.51, -0.12]]          # ring gap, both ways
+    corners[26] = [[0.3, -1.9, 0.0], [0.32, 1.9, 0.4], [0.35, 1.95, 0.41]]             # crossing the grid
     v = corners.reshape(-1, 3)
     f = np.arange(v.shape[0]).reshape(-1, 3)[rng.permutation(corners.shape[0])]
     area = rng.uniform(0.0, 0.05, f.shape[0]) if given_area else None
@@ -573,3 +622,18 @@ def test_sample_cells_of_an_empty_mesh():
 
     got = _sample_cells(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), 0.1, [0.0, 0.0], 0.1, (4, 4))
     assert got.cell.size == got.z.size == got.weight.size == got.face.size == 0
+
+
+def test_a_long_thin_face_is_sampled_along_its_length_not_in_k_squared_pieces():
+    # A lidar ring gap on a slope: 3.015 m long, 2 cm wide. k = 31 sub-edges along it would give 961
+    # sub-triangles; the sliver scheme gives ku * kt = 1 * 31 samples whose areas add up to the face's.
+    from sre.layers import _sample_cells
+
+    v = np.array([[-1.5, 0.0, 0.0], [-1.5, 0.02, 0.0], [1.5, 0.01, 0.3]])
+    area = 0.5 * np.linalg.norm(np.cross(v[1] - v[0], v[2] - v[0]))
+    got = _sample_cells(v, np.array([[0, 1, 2]]), 0.1, [-2.0, -1.0], 0.1, (20, 40))
+    assert got.cell.size == 31
+    assert got.weight.sum() == pytest.approx(area, rel=1e-12)
+    # Every sample lies on the face (z follows the plane through it) and in order along it.
+    assert np.allclose(got.z, 0.3 * (got.x + 1.5) / 3.0, atol=1e-3) and np.all(np.diff(got.x) > 0)
+    assert np.all(got.top >= got.z) and np.all(got.top - got.z <= 0.3 / 31 + 1e-12)

@@ -230,7 +230,7 @@ def test_report_keys_and_json():
     a = _analyze(scenes.mixed().scan(NODDING, sensor_to_base=HEAD, with_seen_area=False))
     r = json.loads(json.dumps(a.report, allow_nan=False))
     assert set(r) == {"points", "mesh", "centroid_mesh", "slope", "roughness", "roughness_paper", "virtual_plane",
-                      "modes", "recommended_mode", "timings_ms"}
+                      "modes", "recommended_mode", "sensor", "timings_ms"}
     assert set(r["points"]) == {"raw", "finite", "in_range", "filtered", "removed_fraction", "voxel_distance"}
     assert set(r["slope"]["area_fraction"]) == {"lt10", "10to30", "gt30"}
     assert sum(r["slope"]["area_fraction"].values()) == pytest.approx(1.0)
