@@ -661,10 +661,10 @@ def _sliver_grid_py(ax, ay, az, e0x, e0y, e0z, e1x, e1y, e1z, spacing, kk):  # p
     """A sliver's collapsed-square grid: (ku, kt, P, Q, X) or ku = 0 for a face cut into kk * kk sub-triangles.
 
     P -> Q is the face's shortest edge, X the opposite vertex; the face is
-    ``(1 - t) ((1 - u) P + u Q) + t X`` over the unit square, cut into ku x kt cells with
-    ``ku = ceil(|PQ| / spacing)``, ``kt = ceil(max(|PX|, |QX|) / spacing)``, so that no cell
-    side is longer than ``spacing``. Used when that needs at most half the ``kk * kk``
-    sub-triangles of the regular subdivision (a long thin face: a lidar ring gap).
+    ``(1 - t) ((1 - u) P + u Q) + t X`` over the unit square, with ``ku = ceil(|PQ| / spacing)``
+    columns in u and ``kt = ceil(max(|PX|, |QX|) / spacing)`` steps in t, so that no sample is
+    farther than ``spacing`` from the next. Used when ``2 ku kt <= kk * kk`` (a long thin face:
+    a lidar ring gap), at most half the sub-triangles of the regular subdivision.
     """
     bx, by, bz = ax + e0x, ay + e0y, az + e0z
     cx, cy, cz = ax + e1x, ay + e1y, az + e1z
@@ -687,18 +687,21 @@ def _sliver_grid_py(ax, ay, az, e0x, e0y, e0z, e1x, e1y, e1z, spacing, kk):  # p
 def _sample_sliver_py(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, ox, oy, r, rows, cols, z0, band,
                       use_band, fill, want_xy, total, f, o_cell, o_x, o_y, o_z, o_top, o_face,
                       o_w):  # pragma: no cover - compiled by numba
-    """Samples of a sliver (:func:`_sliver_grid_py`): one per cell (a, b) of the collapsed square, at its
-    parametric centre, carrying its exact area ``2 * ar * (1 - t_c) / (ku * kt)``; top = its highest corner.
+    """Samples of a sliver (:func:`_sliver_grid_py`): column a (u in [a, a + 1] / ku, at its middle) times the
+    ``kt + 1`` rows ``t_b = b / kt`` (both ends included, so that the face's short edge and its apex, the
+    returns of a ring, are sampled). Sample (a, b) carries the exact area of its cell, u in column a and t
+    within half a step of t_b: ``2 * ar * integral of (1 - t) dt / ku``; top = the cell's highest corner.
     Returns the number kept (and writes them from row ``total`` when ``fill``)."""
     n = 0
+    half = 0.5 / kt
     for a in range(ku):
         u0 = a / ku
         u1 = (a + 1) / ku
         uc = 0.5 * (u0 + u1)
-        for b in range(kt):
-            t0 = b / kt
-            t1 = (b + 1) / kt
-            tc = 0.5 * (t0 + t1)
+        for b in range(kt + 1):
+            tc = b / kt
+            t0 = max(tc - half, 0.0)
+            t1 = min(tc + half, 1.0)
             px = (1.0 - tc) * ((1.0 - uc) * px0 + uc * qx0) + tc * xx0
             py = (1.0 - tc) * ((1.0 - uc) * py0 + uc * qy0) + tc * xy0
             jx = np.floor((px - ox) / r)
@@ -717,7 +720,7 @@ def _sample_sliver_py(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, o
                 o_cell[total + n] = cell
                 o_z[total + n] = pz
                 o_face[total + n] = f
-                o_w[total + n] = 2.0 * ar * (1.0 - tc) / (ku * kt)
+                o_w[total + n] = 2.0 * ar * ((t1 - t0) - 0.5 * (t1 * t1 - t0 * t0)) / ku
                 if want_xy:
                     o_x[total + n] = px
                     o_y[total + n] = py

@@ -301,6 +301,10 @@ class SpinningLidar:
         Nodding head: the whole sweep is repeated once per tilt with the sensor pitched by
         that angle about its y axis (positive = nose down) about the sensor origin. All
         rays and points are expressed in the *untilted* sensor frame.
+    ring_elevations_deg : tuple of float, optional
+        Explicit, possibly non-uniform ring elevations [deg] (an HDL-64E's two blocks); then
+        ``rings``, ``fov_down_deg`` and ``fov_up_deg`` are taken from them (their number, lowest
+        and highest) and any values given for those are replaced.
 
     Examples
     --------
@@ -353,6 +357,26 @@ class SpinningLidar:
         if any(abs(x) >= 90.0 for x in t):
             raise InvalidInputError("every tilt must be in (-90, 90) deg", field="tilts_deg")
         object.__setattr__(self, "tilts_deg", t)
+
+    @classmethod
+    def from_sensor(cls, sensor: Any, **overrides: Any) -> "SpinningLidar":
+        """The ray pattern of a spinning :class:`sre.sensors.SensorModel` (or preset name): its ring
+        elevations, azimuth step, range limits and range noise; ``overrides`` set any attribute.
+
+        >>> SpinningLidar.from_sensor("hdl64", azimuth_min_deg=-45.0, azimuth_max_deg=45.0).rings
+        64
+        """
+        from .sensors import get_sensor
+
+        m = get_sensor(sensor)
+        if m.kind != "spinning":
+            raise InvalidInputError(f"`sensor` must be a spinning lidar, got a {m.kind} model ({m.name})",
+                                    field="sensor")
+        kw: dict[str, Any] = {"ring_elevations_deg": m.ring_elevations_deg, "azimuth_step_deg": m.azimuth_step_deg,
+                              "noise_m": m.range_noise_m or 0.0, "min_range_m": m.min_range_m or 0.3,
+                              "max_range_m": m.max_range_m or 100.0}
+        kw.update(overrides)
+        return cls(**kw)
 
     @property
     def _full_circle(self) -> bool:

@@ -38,8 +38,12 @@ What a named sensor sets (:func:`params_for`): the range filter ``r_min``/``r_ma
 the noise figures ``range_noise`` [m] and ``range_noise_quadratic`` [1/m] (the mesh's noise
 allowance and SPEC §9's height variance: ``sigma_r(r) = range_noise + range_noise_quadratic
 * r**2``; depth cameras' error grows with the square of the depth), ``angular_noise_deg``
-(SPEC §9) where the datasheet states one, and ``fov_deg`` (the vertical field of view of
-Eq. 8). A value the caller sets in ``params`` wins over the sensor's. An estimated model
+(SPEC §9) where the datasheet states one, ``fov_deg`` (the vertical field of view of
+Eq. 8) and ``normal_radius`` (SPEC §3): at least :data:`NOISE_RADIUS_FACTOR` times the range
+noise, the radius over which a lidar's noise averages out (0.3 m for 3 cm: then 95 % of the
+cells of a level floor read under 2° and of a 15° ramp within 1°, for the lidars of
+``tests/sre/test_range_mesh.py``; 0.1 m, the default, for the cameras). A value the caller
+sets in ``params`` wins over the sensor's. An estimated model
 sets none of them: it only informs the mesh (SPEC §2) and the report. The field of view of
 SPEC §6 comes from a named model (:meth:`SensorModel.field_of_view`), else from the returns.
 
@@ -109,6 +113,8 @@ SensorKind = Literal["spinning", "camera", "non_repetitive", "unstructured"]
 
 #: Smallest interquartile ratio (q25 / q75) of the normalised ring gaps for a ring lattice.
 RING_LATTICE_MIN_IQR_RATIO = 0.5
+#: A named sensor's ``normal_radius`` is at least this times its range noise (see the module docstring).
+NOISE_RADIUS_FACTOR = 10.0
 #: Quantile of the returns' longest Delaunay edges that is an unstructured pattern's step.
 PATTERN_STEP_QUANTILE = 0.75
 #: Fewest returns for an estimate of a ring lattice (fewer: unstructured).
@@ -421,6 +427,7 @@ def params_for(model: SensorModel | None, params: Params | Mapping[str, Any] | N
         own["r_max"] = model.max_range_m
     if model.range_noise_m is not None:
         own["range_noise"] = model.range_noise_m
+        own["normal_radius"] = max(Params().normal_radius, NOISE_RADIUS_FACTOR * model.range_noise_m)
     if model.angular_noise_deg is not None:
         own["angular_noise_deg"] = model.angular_noise_deg
     return Params.from_mapping({**own, **given})

@@ -522,15 +522,16 @@ def _reference_sliver(a, e0, e1, spacing, kk, ar):
     def at(k, u, t):
         return (1.0 - t) * ((1.0 - u) * p[k] + u * q[k]) + t * x[k]
 
+    half = 0.5 / kt
     for ia in range(ku):
         u0, u1 = ia / ku, (ia + 1) / ku
         uc = 0.5 * (u0 + u1)
-        for ib in range(kt):
-            t0, t1 = ib / kt, (ib + 1) / kt
-            tc = 0.5 * (t0 + t1)
+        for ib in range(kt + 1):
+            tc = ib / kt
+            t0, t1 = max(tc - half, 0.0), min(tc + half, 1.0)
             pts.append((at(0, uc, tc), at(1, uc, tc), at(2, uc, tc)))
             tops.append(max(max(at(2, u0, t0), at(2, u1, t0)), max(at(2, u0, t1), at(2, u1, t1))))
-            weights.append(2.0 * ar * (1.0 - tc) / (ku * kt))
+            weights.append(2.0 * ar * ((t1 - t0) - 0.5 * (t1 * t1 - t0 * t0)) / ku)
     return np.array(pts).T, np.array(tops), np.array(weights)
 
 
@@ -626,13 +627,15 @@ def test_sample_cells_of_an_empty_mesh():
 
 def test_a_long_thin_face_is_sampled_along_its_length_not_in_k_squared_pieces():
     # A lidar ring gap on a slope: 3.015 m long, 2 cm wide. k = 31 sub-edges along it would give 961
-    # sub-triangles; the sliver scheme gives ku * kt = 1 * 31 samples whose areas add up to the face's.
+    # sub-triangles; the sliver scheme gives ku * (kt + 1) = 1 * 32 samples, from its short edge to its
+    # apex (both ends sampled: the returns of both rings), whose areas add up to the face's.
     from sre.layers import _sample_cells
 
     v = np.array([[-1.5, 0.0, 0.0], [-1.5, 0.02, 0.0], [1.5, 0.01, 0.3]])
     area = 0.5 * np.linalg.norm(np.cross(v[1] - v[0], v[2] - v[0]))
     got = _sample_cells(v, np.array([[0, 1, 2]]), 0.1, [-2.0, -1.0], 0.1, (20, 40))
-    assert got.cell.size == 31
+    assert got.cell.size == 32
+    assert got.x[0] == pytest.approx(-1.5) and got.x[-1] == pytest.approx(1.5)
     assert got.weight.sum() == pytest.approx(area, rel=1e-12)
     # Every sample lies on the face (z follows the plane through it) and in order along it.
     assert np.allclose(got.z, 0.3 * (got.x + 1.5) / 3.0, atol=1e-3) and np.all(np.diff(got.x) > 0)
