@@ -151,7 +151,7 @@ class Client:
                 pose: Any = None, sensor_to_base: Any = None, direction: float | None = None,
                 robot: Any = None, params: Mapping[str, Any] | None = None, grid: Mapping[str, Any] | None = None,
                 layers: list[str] | None = None, stamp: Any = None, frame_id: str | None = None,
-                dtype: str = "<f8") -> AnalyzeResult:
+                dtype: str = "<f8", sensor: str | None = None) -> AnalyzeResult:
         """``POST /v1/analyze`` one scan.
 
         Parameters
@@ -162,8 +162,8 @@ class Client:
             A PointCloud2 map instead of `points` (see :func:`api.pointcloud2.to_pointcloud2`).
         pose, sensor_to_base : 4 x 4 array_like or mapping, optional
             T_world_base and T_base_sensor (``{position, orientation | rpy}`` or ``{matrix}``).
-        direction, robot, params, grid, layers, stamp, frame_id
-            As in the contract (``api/README.md``).
+        direction, robot, params, grid, layers, stamp, frame_id, sensor
+            As in the contract (``api/README.md``); ``sensor`` is a preset name of :mod:`sre.sensors`.
 
         Returns
         -------
@@ -180,7 +180,8 @@ class Client:
                 body["cloud"]["data"] = base64.b64encode(bytes(data)).decode("ascii")
         optional = {"pose": _pose(pose), "sensor_to_base": _pose(sensor_to_base),
                     "direction": None if direction is None else float(direction), "robot": robot,
-                    "params": params, "grid": grid, "layers": layers, "stamp": stamp, "frame_id": frame_id}
+                    "params": params, "grid": grid, "layers": layers, "stamp": stamp, "frame_id": frame_id,
+                    "sensor": sensor}
         body.update({k: codec.plain(v) for k, v in optional.items() if v is not None})
         payload = codec.dumps(body, self.media_type)
         with _map_exceptions():

@@ -14,6 +14,7 @@ Request (``POST /v1/analyze``)::
     direction       heading of motion, world yaw [rad]; default the base's yaw
     robot           {modes: [...]} or a list of modes (name, size | extents_min/extents_max, limits)
     params          analysis parameters by name (GET /v1/info lists them)
+    sensor          the sensor model by name ("vlp16", "hdl64", "os1_128", ...; sre.sensors); default estimated
     grid            {size: [x, y] [m], resolution [m], yaw_bins, ...}
     layers          names of the layers to return; default all
     stamp, frame_id echoed back (stamp: seconds, or {sec, nanosec}); frame_id names the pose's frame
@@ -47,8 +48,10 @@ from pydantic import (
     model_validator,
 )
 
+from sre.errors import InvalidParameterError
 from sre.params import PARAM_DOCS
 from sre.robot import Mode
+from sre.sensors import SENSOR_NAMES, get_sensor
 
 from .codec import POINT_DTYPES, decode_array, decode_data, encode_array, plain
 from .errors import InvalidRequestError, PayloadTooLargeError
@@ -169,6 +172,12 @@ Robot = Annotated[dict[str, Any] | list[dict[str, Any]], WithJsonSchema(
                {"type": "array", "items": _mode_schema()}]})]
 Params = Annotated[dict[str, Any], WithJsonSchema(_params_schema())]
 Grid = Annotated[dict[str, Any], WithJsonSchema(_GRID_SCHEMA)]
+SensorName = Annotated[str, WithJsonSchema(
+    {"type": "string", "enum": list(SENSOR_NAMES),
+     "description": "The sensor model (sre.sensors): its range limits, noise and field of view, and the sampling "
+                    "the range-adaptive mesh expects; params given explicitly win. Case, dashes and underscores are "
+                    "ignored ('OS1-128' is 'os1_128'). Default: the rings and azimuth step are estimated from the "
+                    "returns; stats.sensor says which model was used and what was estimated."})]
 Stamp = Annotated[float | int | dict[str, int], WithJsonSchema(
     {"description": "Echoed: seconds (number) or {sec, nanosec}.",
      "oneOf": [{"type": "number"}, {"type": "object", "additionalProperties": {"type": "integer"}}]})]
@@ -185,6 +194,7 @@ class AnalyzeRequest(BaseModel):
     direction: float | int | None = Field(None, description="Direction of motion, world yaw [rad].")
     robot: Robot | None = None
     params: Params | None = None
+    sensor: SensorName | None = None
     grid: Grid | None = None
     layers: list[str] | None = Field(None, description="Names of the layers to return (default all); "
                                      "GET /v1/info lists them.")
@@ -221,7 +231,7 @@ class AnalyzeResponse(BaseModel):
     stamp: Stamp | None
     frame_id: str
     stats: dict[str, Any] = Field(description="The core report: points, mesh, centroid_mesh, slope, roughness, "
-                                  "roughness_paper, virtual_plane, modes, recommended_mode, timings_ms.")
+                                  "roughness_paper, virtual_plane, modes, recommended_mode, sensor, timings_ms.")
     modes: list[ModeSummary]
     recommended_mode: str | None
     grid: GridMeta | None
@@ -257,11 +267,12 @@ class ScanRequest:
     layers: tuple[str, ...] | None = None
     stamp: Any = None
     frame_id: str | None = None
+    sensor: str | None = None            # a preset name of sre.sensors (checked)
 
     def analyze_kwargs(self) -> dict[str, Any]:
         """``sre.analyze(points, **kwargs)``'s keyword arguments."""
         return {"pose": self.pose, "sensor_to_base": self.sensor_to_base, "direction": self.direction,
-                "robot": self.robot, "params": self.params, "grid": self.grid}
+                "robot": self.robot, "params": self.params, "grid": self.grid, "sensor": self.sensor}
 
 
 def _field_path(obj: Any, loc: tuple[Any, ...], missing: bool) -> str | None:
@@ -326,11 +337,17 @@ def parse_request(obj: Any, *, max_points: int) -> ScanRequest:
         points = xyz_of(req.cloud.model_dump(), max_points=max_points)
     if req.layers is not None and len(set(req.layers)) != len(req.layers):
         raise InvalidRequestError("`layers` has duplicate names", field="layers")
+    sensor = None
+    if req.sensor is not None:
+        try:
+            sensor = get_sensor(req.sensor).name
+        except InvalidParameterError as exc:
+            raise InvalidRequestError(str(exc), field="sensor") from exc
     direction = None if req.direction is None else float(req.direction)
     return ScanRequest(points=points, pose=req.pose, sensor_to_base=req.sensor_to_base, direction=direction,
                        robot=req.robot, params=req.params, grid=req.grid,
                        layers=None if req.layers is None else tuple(req.layers), stamp=req.stamp,
-                       frame_id=req.frame_id)
+                       frame_id=req.frame_id, sensor=sensor)
 
 
 def check_layers(requested: tuple[str, ...] | None, available: list[str]) -> list[str]:

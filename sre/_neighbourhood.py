@@ -13,6 +13,8 @@ centroid mesh.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -238,10 +240,11 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
 def _query_sum3(qx: NDArray[np.float64], qy: NDArray[np.float64], qz: NDArray[np.float64],
                 ref: NDArray[np.float64], cos_gate: float, x: NDArray[np.float64], y: NDArray[np.float64],
                 z: NDArray[np.float64], vx: NDArray[np.float64], vy: NDArray[np.float64], vz: NDArray[np.float64],
-                lo: NDArray[np.float64], cell: float, cell_start: NDArray[np.int64], cell_ijk: NDArray[np.int64],
-                col_start: NDArray[np.int64], n_i: int, n_j: int) -> NDArray[np.float64]:
-    """For each query q: the sum of (vx, vy, vz)[j] over the sorted points j within ``cell`` of q whose value,
-    as a direction, lies within the gate of ``ref[q]`` (``v_j . ref_q >= cos_gate * |v_j|``)."""
+                gate: NDArray[np.float64], lo: NDArray[np.float64], cell: float, cell_start: NDArray[np.int64],
+                cell_ijk: NDArray[np.int64], col_start: NDArray[np.int64], n_i: int,
+                n_j: int) -> NDArray[np.float64]:
+    """For each query q: the sum of (vx, vy, vz)[j] over the sorted points j within ``cell`` of q whose gate
+    vector lies within the gate of ``ref[q]`` (``g_j . ref_q >= cos_gate * |g_j|``)."""
     nq = qx.shape[0]
     out = np.zeros((nq, 3))
     cell_k = np.ascontiguousarray(cell_ijk[:, 2])
@@ -275,9 +278,11 @@ def _query_sum3(qx: NDArray[np.float64], qy: NDArray[np.float64], qz: NDArray[np
                     dz = z[j] - pz
                     if dx * dx + dy * dy + dz * dz > r2:
                         continue
-                    dot = vx[j] * ref[q, 0] + vy[j] * ref[q, 1] + vz[j] * ref[q, 2]
-                    if dot * dot < cos_gate * cos_gate * (vx[j] * vx[j] + vy[j] * vy[j] + vz[j] * vz[j]) \
-                            or dot < 0.0:
+                    g0 = gate[j, 0]
+                    g1 = gate[j, 1]
+                    g2 = gate[j, 2]
+                    if g0 * ref[q, 0] + g1 * ref[q, 1] + g2 * ref[q, 2] < cos_gate * math.sqrt(g0 * g0 + g1 * g1
+                                                                                               + g2 * g2):
                         continue
                     sx += vx[j]
                     sy += vy[j]
@@ -289,42 +294,46 @@ def _query_sum3(qx: NDArray[np.float64], qy: NDArray[np.float64], qz: NDArray[np
 
 
 def gated_radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], queries: NDArray[np.int64],
-                     reference: NDArray[np.float64], radius: float, cos_gate: float) -> NDArray[np.float64]:
+                     reference: NDArray[np.float64], radius: float, cos_gate: float,
+                     gate: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """For the rows ``queries`` of ``points`` (N, 3): the sum of the 3-vectors ``values`` (N, 3) over the
-    points within ``radius`` [m] whose value points within the gate of ``reference`` (Q, 3)
-    (``v . ref >= cos_gate |v|``). One thread, GIL released; deterministic."""
+    points within ``radius`` [m] whose ``gate`` vector (N, 3; default ``values``) lies within the gate of
+    ``reference`` (Q, 3): ``g . ref >= cos_gate |g|``. One thread, GIL released; deterministic."""
     p = np.ascontiguousarray(points, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
+    g = v if gate is None else np.asarray(gate, dtype=np.float64)
     q = np.asarray(queries, dtype=np.int64)
     if len(q) == 0 or len(p) == 0:
         return np.zeros((len(q), 3))
     lo, hi = _bounds(p)
     extent = np.floor((hi - lo) / radius) + 1
     if extent[0] * extent[1] > _MAX_COLUMNS:
-        return _kd_tree_gated_sum(p, v, q, np.asarray(reference, dtype=np.float64), radius, cos_gate)
+        return _kd_tree_gated_sum(p, v, q, np.asarray(reference, dtype=np.float64), radius, cos_gate, g)
     order, cell_start, cell_ijk, col_start, n_i, n_j = _bucket(p, lo, float(radius))
     ps, vs = p[order], v[order]
     xyz = [np.ascontiguousarray(ps[:, k]) for k in range(3)]
     vv = [np.ascontiguousarray(vs[:, k]) for k in range(3)]
     qp = p[q]
     return _query_sum3(np.ascontiguousarray(qp[:, 0]), np.ascontiguousarray(qp[:, 1]), np.ascontiguousarray(qp[:, 2]),
-                       np.ascontiguousarray(reference, dtype=np.float64), float(cos_gate), *xyz, *vv, lo,
-                       float(radius), cell_start, cell_ijk, col_start, int(n_i), int(n_j))
+                       np.ascontiguousarray(reference, dtype=np.float64), float(cos_gate), *xyz, *vv,
+                       np.ascontiguousarray(g[order]), lo, float(radius), cell_start, cell_ijk, col_start, int(n_i),
+                       int(n_j))
 
 
 def _kd_tree_gated_sum(p: NDArray[np.float64], v: NDArray[np.float64], q: NDArray[np.int64],
-                       ref: NDArray[np.float64], radius: float, cos_gate: float) -> NDArray[np.float64]:
+                       ref: NDArray[np.float64], radius: float, cos_gate: float,
+                       gate: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """:func:`gated_radius_sum` by k-d tree (the reference path, and kilometre-wide sparse clouds)."""
     from scipy.spatial import cKDTree
 
+    g = v if gate is None else gate
     out = np.zeros((len(q), 3))
     hits = cKDTree(p).query_ball_point(p[q], radius)
-    norm = np.linalg.norm(v, axis=1)
+    norm = np.linalg.norm(g, axis=1)
     for row, h in enumerate(hits):
         h = np.asarray(h, dtype=np.int64)
         if h.size == 0:
             continue
-        dot = v[h] @ ref[row]
-        use = h[(dot >= 0) & (dot >= cos_gate * norm[h])]
+        use = h[g[h] @ ref[row] >= cos_gate * norm[h]]
         out[row] = v[use].sum(axis=0)
     return out

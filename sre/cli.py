@@ -4,7 +4,7 @@
 
     sre analyze FILE [--pose P] [--sensor-to-base P] [--direction RAD] [--param NAME=VALUE ...]
                      [--robot FILE.json] [--grid NAME=VALUE ...] [--no-layers] [--bin-columns N]
-                     [--sensor-fov LO,HI[,AZ_LO,AZ_HI]] [--json] [--out DIR]
+                     [--sensor NAME] [--sensor-fov LO,HI[,AZ_LO,AZ_HI]] [--json] [--out DIR]
     sre demo [--out DIR] [--json] [--fast] [--seed N] [--param ...] [--robot ...] [--no-layers]
     sre params [--json]
 
@@ -107,6 +107,21 @@ def _parse_fov(text: str) -> dict[str, tuple[float, float]]:
     if len(values) == 4:
         fov["azimuth_deg"] = (values[2], values[3])
     return fov
+
+
+def _sensor_names() -> list[str]:
+    from .sensors import SENSOR_NAMES
+
+    return list(SENSOR_NAMES)
+
+
+def _parse_sensor(text: str) -> str:
+    from .sensors import get_sensor
+
+    try:
+        return get_sensor(text).name
+    except SREError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _parse_direction(text: str) -> float:
@@ -274,6 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="T_world_base: x,y,z,qx,qy,qz,qw or x,y,z,roll,pitch,yaw [m, rad]; default identity")
     a.add_argument("--sensor-to-base", type=parse_pose, metavar="POSE",
                    help="T_base_sensor, same forms; default identity")
+    a.add_argument("--sensor", type=_parse_sensor, metavar="NAME",
+                   help="the sensor model (sets its range limits, noise and field of view, and the sampling the "
+                        "mesh expects): " + ", ".join(_sensor_names()) + "; default: estimated from the returns")
     a.add_argument("--sensor-fov", type=_parse_fov, metavar="LO,HI[,AZ_LO,AZ_HI]",
                    help="the sensor's field of view in its frame [deg]; default estimated from the returns")
     a.add_argument("--bin-columns", type=int, metavar="N",
@@ -336,6 +354,9 @@ def format_summary(report: Mapping[str, Any], *, header: Sequence[str] = ()) -> 
         Lines printed first (input file, poses, ...).
     """
     lines = list(header)
+    sensor = report.get("sensor")
+    if sensor:
+        lines.append(f"  sensor model: {sensor['summary']}")
     if lines:
         lines.append("")
     pts = report["points"]
@@ -448,7 +469,8 @@ def _run_analysis(points: Any, args: argparse.Namespace, *, pose: Any, sensor_to
 
     return analyze(points, pose=pose, sensor_to_base=sensor_to_base, direction=args.direction,
                    robot=_read_robot(args.robot), params=_params_from(args.param),
-                   grid=_grid_from(args.grid, args.no_layers), sensor_fov=sensor_fov)
+                   grid=_grid_from(args.grid, args.no_layers), sensor_fov=sensor_fov,
+                   sensor=getattr(args, "sensor", None))
 
 
 def _pose_text(pose: Any) -> str:

@@ -238,7 +238,15 @@ class SensorModel:
         from .plane import FieldOfView
 
         if self.kind == "camera":
-            return FieldOfView.from_directions(self.camera_directions(returns_sensor))
+            fov = FieldOfView.from_directions(self.camera_directions(returns_sensor))
+            if not _optical_axis_is_z(returns_sensor):
+                return fov
+            # Around +z the frustum holds the sensor frame's pole, where the 1° azimuth bins of the mask are
+            # narrower than the samples: fill the cap the frustum's inscribed cone covers.
+            half = 0.5 * min(self.horizontal_fov_deg[1] - self.horizontal_fov_deg[0], self.vertical_span_deg)
+            mask = fov.mask.copy()
+            mask[:, int(np.floor(180.0 - half)):] = True
+            return FieldOfView(mask=mask)
         if self.kind == "unstructured":
             if returns_sensor is None or len(returns_sensor) == 0:
                 raise InvalidParameterError("an unstructured sensor's field of view needs its returns",
@@ -270,7 +278,7 @@ class SensorModel:
     def describe(self) -> dict[str, Any]:
         """The model as a plain JSON-serialisable dict (the report's ``sensor`` entry)."""
         out: dict[str, Any] = {"name": self.name, "title": self.title, "kind": self.kind, "source": self.source,
-                               "estimated": list(self.estimated),
+                               "summary": self.summary(), "estimated": list(self.estimated),
                                "vertical_fov_deg": [round(v, 4) for v in self.vertical_fov_deg],
                                "horizontal_fov_deg": [round(v, 4) for v in self.horizontal_fov_deg]}
         if self.kind == "spinning":

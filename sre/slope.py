@@ -13,10 +13,11 @@ Footprint (decision beyond the paper, for sparse far samples): a face much large
 has a normal set by its short side, where the range noise is as large as the side; a
 0.1 m neighbourhood holds only a few such faces. The radius of face i is therefore
 ``R_i = max(normal_radius, normal_scale * longest edge_i)``, rounded up to
-``normal_radius * 2^k``; in an enlarged neighbourhood (k >= 1) only faces whose normal lies
-within :data:`FOOTPRINT_GATE_DEG` of face i's ``normal_radius`` mean count, so that a wall
-metres away does not tilt the ground. Faces no longer than ``2 normal_radius /
-normal_scale`` (every face of the paper's close-range scenes) keep the plain rule.
+``normal_radius * 2^k``; in an enlarged neighbourhood (k >= 1) only faces whose
+``normal_radius`` mean normal lies within :data:`FOOTPRINT_GATE_DEG` of face i's count
+(their raw normals are what is averaged), so that a wall metres away does not tilt the
+ground. Faces no longer than ``2 normal_radius / normal_scale`` (0.4 m by default) keep the
+plain rule.
 
 >>> n = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 >>> slope_deg(n)
@@ -83,7 +84,7 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
         base = out.copy()
         for level in np.unique(k[k > 0]):
             rows = np.flatnonzero(k == level)
-            part = gated(centroids, weighted, rows, base[rows], radius * 2.0 ** level, cos_gate)
+            part = gated(centroids, weighted, rows, base[rows], radius * 2.0 ** level, cos_gate, base)
             out[rows] = _unit(part, base[rows])
     return out
 

@@ -99,7 +99,23 @@ def test_build_and_decode_response():
 def test_openapi_components_describe_the_wire():
     comps = schema.openapi_components()
     req = comps["AnalyzeRequest"]["properties"]
-    assert {"points", "cloud", "pose", "sensor_to_base", "direction", "robot", "params", "grid", "layers", "stamp",
-            "frame_id"} == set(req)
+    assert {"points", "cloud", "pose", "sensor_to_base", "direction", "robot", "params", "sensor", "grid", "layers",
+            "stamp", "frame_id"} == set(req)
+    assert "hdl64" in str(req["sensor"]) and "kinect_v1" in str(req["sensor"])
     assert comps["PointsArray"]["properties"]["data"]["format"] == "byte"
     assert "voxel_size" in str(req["params"])
+
+
+@pytest.mark.parametrize("name,expect", [("hdl64", "hdl64"), ("OS1-128", "os1_128"), ("Kinect_v1", "kinect_v1")])
+def test_sensor_names_are_normalised_and_passed_to_analyze(name, expect):
+    req = schema.parse_request({"points": {"dtype": "<f8", "shape": [1, 3], "data": bytes(24)}, "sensor": name},
+                               max_points=10)
+    assert req.sensor == expect and req.analyze_kwargs()["sensor"] == expect
+
+
+@pytest.mark.parametrize("value,match", [("lidar", "unknown sensor 'lidar'; known: vlp16"), (16, "valid string")])
+def test_bad_sensor_is_an_invalid_request_naming_the_field(value, match):
+    with pytest.raises(InvalidRequestError, match=match) as err:
+        schema.parse_request({"points": {"dtype": "<f8", "shape": [1, 3], "data": bytes(24)}, "sensor": value},
+                             max_points=10)
+    assert err.value.field == "sensor" and err.value.status == 422

@@ -106,6 +106,16 @@ def test_msgpack_answer_equals_sre_analyze(server, scan):
     assert set(res.timings_ms) == stages and all(v >= 0 for v in res.timings_ms.values())
 
 
+def test_named_sensor_on_the_wire_equals_sre_analyze(server, scan):
+    kw = {"pose": scan.base_pose, "sensor_to_base": scan.sensor_to_base, "grid": SMALL_GRID}
+    local = sre.analyze(scan.points, sensor="vlp16", **kw)
+    with Client(server.url, timeout=30.0) as c:
+        res = c.analyze(scan.points, sensor="VLP-16", **kw)
+    assert res.stats["sensor"]["name"] == "vlp16" and res.stats["sensor"]["source"] == "preset"
+    assert _strip_timings(res.stats) == _normalise(_strip_timings(local.report))
+    assert res.layers["known"].tobytes() == local.layers["known"].tobytes()
+
+
 def test_json_answer_has_the_same_layers_as_msgpack(server, scan):
     r_mp = _post(server, msgpack.packb(_request(scan)), MSGPACK)
     r_js = _post(server, json.dumps(_request(scan, binary=False)).encode(), JSON_IN_OUT)
@@ -219,6 +229,7 @@ BAD = {
     "answer too big": (lambda s: msgpack.packb(_request(s, grid={"size": [100, 100], "yaw_bins": 360})), MSGPACK,
                        422, "invalid", "grid"),
     "unknown key": (lambda s: msgpack.packb(_request(s, colour="red")), MSGPACK, 422, "invalid", "colour"),
+    "unknown sensor": (lambda s: msgpack.packb(_request(s, sensor="lidar")), MSGPACK, 422, "invalid", "sensor"),
     "all points NaN": (lambda s: msgpack.packb(_request(type("S", (), {"points": np.full((10, 3), np.nan),
                                                                       "base_pose": s.base_pose,
                                                                       "sensor_to_base": s.sensor_to_base})())),

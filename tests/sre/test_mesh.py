@@ -1,9 +1,11 @@
 """Mesh (SPEC §2) on analytic point sets: single sheet, no bridging, voxelised floors, refinement."""
 
+import math
+
 import numpy as np
 import pytest
 
-from sre.mesh import face_geometry, refine_faces, view_sphere_mesh
+from sre.mesh import face_geometry, refine_faces, view_sphere_mesh, view_sphere_mesh_geometry
 from sre.voxel import voxel_filter
 
 
@@ -100,3 +102,73 @@ def test_returned_geometry_matches_the_faces():
     again = face_geometry(mesh.vertices, mesh.faces)
     for name in ("normal", "area", "centroid", "edges"):
         np.testing.assert_allclose(getattr(geo, name), getattr(again, name), atol=1e-12)
+
+
+# --------------------------------------------------------------------------- the range-adaptive rule (mesh_rule "range")
+
+def _two_ground_rings(az_deg, rings_deg=(-5.0, -3.0), h=1.7):
+    """Returns of two rings on level ground h below the origin, at the given azimuths [deg]."""
+    out = []
+    for e in np.radians(rings_deg):
+        r = h / np.sin(-e)
+        a = np.radians(az_deg)
+        out.append(np.stack([r * np.cos(e) * np.cos(a), r * np.cos(e) * np.sin(a), np.full(a.size, -h)], 1))
+    return out
+
+
+def _rule(rings=(-5.0, -3.0), h=1.7, **kw):
+    from sre.mesh import EdgeRule
+    from sre.sensors import SensorModel
+
+    model = SensorModel(name="two", title="two rings", kind="spinning", vertical_fov_deg=(rings[0], rings[-1]),
+                        ring_elevations_deg=rings, azimuth_step_deg=0.2)
+    return EdgeRule(sampling=model, world_to_sensor=np.eye(3), ground_height=h, voxel_size=0.02, **kw)
+
+
+@pytest.mark.parametrize("implementation", ["fast", "reference"])
+def test_range_rule_joins_ground_rings_metres_apart(implementation):
+    az = np.arange(-5.0, 5.0001, 0.2)
+    near, far = _two_ground_rings(az)                      # 19.4 m and 32.4 m away, 13 m apart
+    pts = np.vstack([near, far])
+    geo = view_sphere_mesh_geometry(pts, np.zeros(3), math.inf, 85.0, implementation, edge_rule=_rule())[1]
+    # The strip between the rings: an annular sector (its chord polygon) of 10° between the two radii.
+    r0, r1 = np.hypot(near[0, 0], near[0, 1]), np.hypot(far[0, 0], far[0, 1])
+    strip = 0.5 * (r1 ** 2 - r0 ** 2) * np.sin(np.radians(0.2)) * 50
+    assert geo.area.sum() == pytest.approx(strip, rel=1e-5)
+    assert np.all(geo.normal[:, 2] > 0.9999)
+    # The paper's alpha does not join the rings (only slivers along one ring remain); nor does the rule
+    # without its ground allowance (a sensor at ground level).
+    for other in (view_sphere_mesh_geometry(pts, np.zeros(3), 0.2, 85.0, implementation)[1],
+                  view_sphere_mesh_geometry(pts, np.zeros(3), math.inf, 85.0, implementation,
+                                            edge_rule=_rule(h=0.0))[1]):
+        assert other.area.sum() < 1e-3 * strip
+
+
+@pytest.mark.parametrize("implementation", ["fast", "reference"])
+def test_range_rule_drops_the_depth_jump_in_front_of_a_board(implementation):
+    # The upper ring meets a board 12 m ahead over |az| <= 2°, in front of the ground it hits elsewhere.
+    az = np.arange(-5.0, 5.0001, 0.2)
+    near, far = _two_ground_rings(az)
+    on_board = np.abs(az) <= 2.0 + 1e-9
+    e = np.radians(-3.0)
+    board = np.stack([np.full(on_board.sum(), 12.0), 12.0 * np.tan(np.radians(az[on_board])),
+                      np.full(on_board.sum(), 12.0 * np.tan(e))], 1)
+    pts = np.vstack([near, far[~on_board], board])
+    kind = np.r_[np.zeros(len(near)), np.ones((~on_board).sum()), np.full(len(board), 2)]
+    mesh = view_sphere_mesh(pts, np.zeros(3), math.inf, 85.0, implementation, edge_rule=_rule())
+    k = kind[mesh.faces]
+    assert ((k == 2).any(axis=1) & (k != 2).any(axis=1)).sum() == 0    # nothing joins the board to the ground
+    assert ((k == 0).any(axis=1) & (k == 1).any(axis=1)).sum() > 20    # the ground strips either side stay
+
+
+def test_range_rule_floors_the_step_at_two_voxels():
+    # A camera's pixel pitch is far finer than 2 cm voxels: the voxel floor keeps a voxelised floor whole.
+    from sre.mesh import EdgeRule
+    from sre.sensors import get_sensor
+
+    vox = voxel_filter(_grid_floor(), 0.02, "round")
+    o = np.array([0.1, 0.05, 1.5])
+    rule = EdgeRule(sampling=get_sensor("kinect_v1"), world_to_sensor=np.eye(3), ground_height=1.5, voxel_size=0.02)
+    plain = face_geometry(*(lambda m: (m.vertices, m.faces))(view_sphere_mesh(vox.points, o, 0.2)))
+    ruled = view_sphere_mesh_geometry(vox.points, o, math.inf, 85.0, edge_rule=rule)[1]
+    assert ruled.area.sum() == pytest.approx(plain.area.sum(), rel=1e-9)

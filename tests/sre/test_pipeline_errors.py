@@ -39,6 +39,14 @@ def test_bad_points(points, error, match):
     ({"robot": {"modes": []}}, InvalidParameterError, "at least one mode"),
     ({"robot": [{"name": "walk", "size": [0.4, 0.7]}]}, InvalidParameterError, "size"),
     ({"direction": float("inf")}, InvalidPoseError, "direction"),
+    ({"sensor": "lidar"}, InvalidParameterError, "unknown sensor 'lidar'; known: vlp16"),
+    ({"sensor": 64}, InvalidParameterError, "unknown sensor 64"),
+    ({"params": {"mesh_rule": "beta"}}, InvalidParameterError, "mesh_rule"),
+    ({"params": {"alpha": 0}}, InvalidParameterError, "alpha"),
+    ({"params": {"edge_steps": 0}}, InvalidParameterError, "edge_steps"),
+    ({"params": {"edge_incidence_deg": 95}}, InvalidParameterError, "edge_incidence_deg"),
+    ({"params": {"normal_scale": -1}}, InvalidParameterError, "normal_scale"),
+    ({"params": {"sensor_height": -1.0}}, InvalidParameterError, "sensor_height"),
 ])
 def test_bad_options(kwargs, error, match):
     with pytest.raises(error, match=match):
