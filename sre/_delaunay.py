@@ -879,6 +879,97 @@ def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[n
 REFINE_RULES = {None: 0, "strict": 1, "paper": 2}
 
 
+@numba.njit(cache=True, nogil=True, parallel=True)
+def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], world_to_sensor: NDArray[np.float64],
+                    ground_height: float, max_range: float, band_top: float, voxel: float, rings: NDArray[np.float64],
+                    gaps: NDArray[np.float64], step: float, vertex_step: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The range rule's per-vertex table (``VX_*`` columns; :meth:`sre.mesh.EdgeRule.table` is the reference).
+
+    ``rings`` (R,) ring elevations [rad] ascending and ``gaps`` (R,) their larger adjacent gaps: each
+    vertex takes the gap of its nearest ring and ``step`` along azimuth; no rings: ``step`` both ways;
+    ``vertex_step`` (N,) given: each vertex its own step both ways (the angles are then not needed: 0).
+    """
+    n = points.shape[0]
+    out = np.empty((n, VX_COLUMNS))
+    nr = rings.shape[0]
+    own = vertex_step.shape[0] > 0
+    for i in numba.prange(n):
+        dx = points[i, 0] - origin[0]
+        dy = points[i, 1] - origin[1]
+        dz = points[i, 2] - origin[2]
+        r = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
+        ux = dx / r
+        uy = dy / r
+        uz = dz / r
+        floor = 2.0 * voxel / r
+        out[i, VX_RANGE] = r
+        if ground_height > 0.0:
+            s = -uz
+            out[i, VX_GROUND_RANGE] = min(ground_height / s, max_range) if s > 0.0 else max_range
+            out[i, VX_ON_GROUND] = 1.0 if dz <= band_top else 0.0
+        else:
+            out[i, VX_GROUND_RANGE] = 0.0
+            out[i, VX_ON_GROUND] = 0.0
+        if own:
+            out[i, VX_AZIMUTH] = 0.0
+            out[i, VX_ELEVATION] = 0.0
+            out[i, VX_COS_ELEVATION] = 0.0
+            out[i, VX_STEP_AZ] = max(vertex_step[i], floor)
+            out[i, VX_STEP_EL] = max(vertex_step[i], floor)
+            continue
+        sx = world_to_sensor[0, 0] * ux + world_to_sensor[0, 1] * uy + world_to_sensor[0, 2] * uz
+        sy = world_to_sensor[1, 0] * ux + world_to_sensor[1, 1] * uy + world_to_sensor[1, 2] * uz
+        sz = world_to_sensor[2, 0] * ux + world_to_sensor[2, 1] * uy + world_to_sensor[2, 2] * uz
+        el = math.asin(min(max(sz, -1.0), 1.0))
+        if nr > 0:
+            lo = 0
+            hi = nr
+            while lo < hi:                     # first ring at or above el
+                mid = (lo + hi) >> 1
+                if rings[mid] < el:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            k = min(lo, nr - 1)
+            k0 = max(k - 1, 0)
+            nearest = k0 if abs(rings[k0] - el) < abs(rings[k] - el) else k
+            de = gaps[nearest]
+        else:
+            de = step
+        out[i, VX_AZIMUTH] = math.atan2(sy, sx)
+        out[i, VX_ELEVATION] = el
+        out[i, VX_COS_ELEVATION] = math.cos(el)
+        out[i, VX_STEP_AZ] = max(step, floor)
+        out[i, VX_STEP_EL] = max(de, floor)
+    return out
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def face_angular_size(points: NDArray[np.float64], faces: NDArray[np.int64],
+                      origin: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(F,) the longest side of each face as seen from ``origin``: the chord of its vertices' unit vectors [rad]."""
+    n = points.shape[0]
+    u = np.empty((n, 3))
+    for i in numba.prange(n):
+        dx = points[i, 0] - origin[0]
+        dy = points[i, 1] - origin[1]
+        dz = points[i, 2] - origin[2]
+        r = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
+        u[i, 0] = dx / r
+        u[i, 1] = dy / r
+        u[i, 2] = dz / r
+    out = np.empty(faces.shape[0])
+    for f in numba.prange(faces.shape[0]):
+        best = 0.0
+        for e in range(3):
+            a = faces[f, e]
+            b = faces[f, (e + 1) % 3]
+            c = (u[a, 0] - u[b, 0]) ** 2 + (u[a, 1] - u[b, 1]) ** 2 + (u[a, 2] - u[b, 2]) ** 2
+            best = max(best, c)
+        out[f] = math.sqrt(best)
+    return out
+
+
 _NO_TABLE = np.empty((0, VX_COLUMNS))
 _NO_RULE = np.zeros(8)
 

@@ -84,6 +84,10 @@ an incidence, can only produce samples so far apart. The rule (decisions beyond 
 - **α** is then an optional hard cap (``alpha``, default None = none): with it, a triangle
   must also pass the enclosing-ball test of step 3. The refinement thresholds T_A and T_L
   default to no limit under this rule (``max_face_area``, ``max_face_edge`` set them).
+- **The centroid mesh** (SPEC §4) follows the same rule, its vertices being the faces'
+  centroids: a centroid's step (both ways) is the angular size of its face seen from the
+  sensor (the chord of its longest side, :meth:`EdgeRule.for_centroids`), the spacing of
+  the centroids there; neighbouring faces' centroids are less than one such step apart.
 
 What it gives (tests in ``tests/sre/test_range_mesh.py``): flat ground seen by a ray-cast
 HDL-64E, VLP-16 or OS1-128 at its mounting height is meshed ring to ring out to 30 m and
@@ -170,11 +174,40 @@ class EdgeRule:
     range_noise_quadratic: float = 0.0  # σ_r grows by this * r**2 [1/m]
     voxel_size: float = 0.0         # v [m]
     max_range: float = 100.0        # cap of the ground range ρ [m]
+    vertex_steps: NDArray[np.float64] | None = None   # (N,) each vertex's own step [rad] instead of `sampling`
+
+    def for_centroids(self, mesh: "Mesh", origin: NDArray[np.float64]) -> "EdgeRule":
+        """The rule for the centroid mesh (SPEC §4) of ``mesh``: each centroid's step is the angular size
+        of its face (the longest side's chord seen from ``origin``), the spacing of the centroids there."""
+        from dataclasses import replace
+
+        from ._delaunay import face_angular_size
+
+        size = face_angular_size(np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+                                 np.ascontiguousarray(mesh.faces, dtype=np.int64), np.asarray(origin, dtype=np.float64))
+        return replace(self, vertex_steps=size)
 
     def table(self, points: NDArray[np.float64], origin: NDArray[np.float64],
-              triangles: NDArray[np.int64] | None) -> NDArray[np.float64]:
+              triangles: NDArray[np.int64] | None, fast: bool = False) -> NDArray[np.float64]:
         """(N, 8) per-sample columns of the kernel: range, ground range ρ, sensor azimuth, elevation,
-        cos(elevation), δ_a, δ_e (both floored at 2 v / r), in the ground band (1/0) [m, rad]."""
+        cos(elevation), δ_a, δ_e (both floored at 2 v / r), in the ground band (1/0) [m, rad].
+
+        ``fast``: the numba kernel ``sre._delaunay.edge_rule_table`` (the same columns, to rounding)."""
+        if fast:
+            from ._delaunay import edge_rule_table
+
+            pts = np.ascontiguousarray(points, dtype=np.float64)
+            if self.vertex_steps is not None:
+                rings, gaps, step, own = np.empty(0), np.empty(0), 0.0, self.vertex_steps
+            else:
+                rings, gaps, step = self.sampling.sampling_spec(pts - origin, triangles)
+                own = np.empty(0)
+            return edge_rule_table(pts, np.asarray(origin, dtype=np.float64),
+                                   np.ascontiguousarray(self.world_to_sensor, dtype=np.float64),
+                                   float(self.ground_height), float(self.max_range), float(self.band_top),
+                                   float(self.voxel_size), np.ascontiguousarray(rings, dtype=np.float64),
+                                   np.ascontiguousarray(gaps, dtype=np.float64), float(step),
+                                   np.ascontiguousarray(own, dtype=np.float64))
         from ._delaunay import (VX_AZIMUTH, VX_COLUMNS, VX_COS_ELEVATION, VX_ELEVATION, VX_GROUND_RANGE, VX_ON_GROUND,
                                 VX_RANGE, VX_STEP_AZ, VX_STEP_EL)
 
@@ -183,7 +216,10 @@ class EdgeRule:
         u = d / r[:, None]
         us = u @ np.asarray(self.world_to_sensor, dtype=np.float64).T
         el = np.arcsin(np.clip(us[:, 2], -1.0, 1.0))
-        da, de = self.sampling.angular_steps(us, triangles)
+        if self.vertex_steps is not None:
+            da = de = np.asarray(self.vertex_steps, dtype=np.float64)
+        else:
+            da, de = self.sampling.angular_steps(us, triangles)
         floor = 2.0 * self.voxel_size / r
         out = np.empty((len(r), VX_COLUMNS))
         out[:, VX_RANGE] = r
@@ -333,7 +369,7 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
         max_area, max_edge, rule = (np.inf, np.inf, None) if refine is None else refine
         table = rp = None
         if edge_rule is not None:
-            table, rp = edge_rule.table(pts, o, tri), edge_rule.params(max_incidence_deg)
+            table, rp = edge_rule.table(pts, o, tri, fast=True), edge_rule.params(max_incidence_deg)
         faces, normal, area, centroid, edges = lift_and_filter(pts, np.ascontiguousarray(tri), o, float(alpha),
                                                                cos_inc, max_area, max_edge, rule, table, rp)
         return Mesh(vertices=pts, faces=faces), FaceGeometry(normal=normal, area=area, centroid=centroid,

@@ -130,7 +130,7 @@ class Params:
         0.0, "1/m", "§2, §9", "Depth-dependent range noise: sigma_r(r) = range_noise + range_noise_quadratic·r² "
         "(depth cameras; 0 for lidars).")
     normal_scale: float = _p(
-        0.5, "", "§3", "The normal-averaging radius of a face is at least this times its longest edge (rounded up "
+        0.25, "", "§3", "The normal-averaging radius of a face is at least this times its longest edge (rounded up "
         "to normal_radius·2^k), so that sparse far samples are averaged over their own footprint; 0 = "
         "normal_radius everywhere.")
 

@@ -236,12 +236,13 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         with clock.stage("ellipse"):
             return fov, plane, place_modes(plane, rob, p)
 
-    def centroid_mesh(centroid: NDArray[np.float64]) -> Mesh:
+    def centroid_mesh(centroid: NDArray[np.float64], faces_of: Mesh) -> Mesh:
         with clock.stage("roughness"):
             c_edge = 2.0 * p.centroid_alpha_m if p.max_face_edge is None else p.max_face_edge
+            c_rule = None if edge_rule is None else edge_rule.for_centroids(faces_of, origin)
             return view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
                                              p.implementation, (p.face_area_limit, c_edge, p.refine_rule),
-                                             threads=p.threads - 1, edge_rule=edge_rule)[0]
+                                             threads=p.threads - 1, edge_rule=c_rule)[0]
 
     # The virtual plane and the ellipses need only the cloud, the centroid mesh only the face
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
@@ -259,7 +260,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
                                                   (p.face_area_limit, p.face_edge_limit, p.refine_rule),
                                                   threads=p.threads - 1, edge_rule=edge_rule)
             normal_raw, area, centroid = geo.normal, geo.area, geo.centroid
-        c_meshes = pool.submit(centroid_mesh, centroid)
+        c_meshes = pool.submit(centroid_mesh, centroid, mesh)
         with clock.stage("slope"):
             normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, p.normal_scale,
                                     geo.edges.max(axis=1, initial=0.0))

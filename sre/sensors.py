@@ -119,6 +119,8 @@ NOISE_RADIUS_FACTOR = 10.0
 PATTERN_STEP_QUANTILE = 0.75
 #: Fewest returns for an estimate of a ring lattice (fewer: unstructured).
 MIN_RETURNS_FOR_RINGS = 200
+#: Above this many returns, the estimate reads every 8th 2° sector of azimuth (the same rings and steps).
+SECTOR_SUBSAMPLE_ABOVE = 20_000
 
 
 @dataclass(frozen=True)
@@ -228,6 +230,24 @@ class SensorModel:
             step = max(step, math.radians(float(self.angular_step_deg)))
         out = np.full(n, step)
         return out, out
+
+    def sampling_spec(self, directions_sensor: NDArray[np.float64],
+                      triangles: NDArray[np.int64] | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        """What :meth:`angular_steps` computes, for a kernel: (rings, gaps, step) [rad].
+
+        Spinning: the ring elevations, each ring's larger adjacent gap, and the azimuth step
+        (a direction takes the gap of its nearest ring). Others: no rings and the isotropic step.
+        """
+        if self.kind == "spinning":
+            return (np.radians(np.asarray(self.ring_elevations_deg)), np.radians(self.ring_gaps_deg()),
+                    math.radians(float(self.azimuth_step_deg)))
+        if self.kind == "camera":
+            step = math.radians(float(self.angular_step_deg))
+        else:
+            step = pattern_step(directions_sensor, triangles)
+            if self.kind == "non_repetitive":
+                step = max(step, math.radians(float(self.angular_step_deg)))
+        return np.empty(0), np.empty(0), step
 
     def field_of_view(self, returns_sensor: NDArray[np.float64] | None = None) -> Any:
         """The :class:`sre.plane.FieldOfView` the sensor scans (SPEC §6).
@@ -443,38 +463,37 @@ def params_for(model: SensorModel | None, params: Params | Mapping[str, Any] | N
 
 # --------------------------------------------------------------------------- estimation from the returns
 
+def _angles_deg(u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(elevation, azimuth) [deg] of (N, 3) directions (any length)."""
+    r = np.sqrt(np.einsum("ij,ij->i", u, u))
+    el = np.degrees(np.arcsin(np.clip(u[:, 2] / np.maximum(r, 1e-12), -1.0, 1.0)))
+    return el, np.degrees(np.arctan2(u[:, 1], u[:, 0]))
+
+
 def _azimuth_step_deg(az: NDArray[np.float64], el: NDArray[np.float64]) -> float | None:
     """Median azimuth gap between consecutive returns in 0.05° elevation slices [deg] (one ring each)."""
-    order = np.lexsort((az, np.floor(el / 0.05)))
-    a, e = az[order], np.floor(el[order] / 0.05)
-    d = np.diff(a)
-    same = (np.diff(e) == 0) & (d > 1e-6) & (d < 5.0)
-    if same.sum() < 20:
-        return None
-    return float(np.median(d[same]))
+    from ._sensor_scan import slice_gaps
 
-
-def _ring_gaps(az: NDArray[np.float64], el: NDArray[np.float64], step: float
-               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(elevation, gap) [deg] of consecutive returns in azimuth slices ``step`` wide (sorted by elevation)."""
-    order = np.lexsort((el, np.floor(az / step)))
-    a, e = np.floor(az[order] / step), el[order]
-    d = np.diff(e)
-    same = np.diff(a) == 0
-    mid = 0.5 * (e[1:] + e[:-1])
-    return mid[same], d[same]
+    d = slice_gaps(el, az, 0.05)[1]
+    d = d[(d > 1e-6) & (d < 5.0)]
+    return float(np.median(d)) if d.size >= 20 else None
 
 
 def estimate_sensor(directions_sensor: NDArray[np.float64]) -> SensorModel:
-    """A model of the sensor from its (N, 3) return directions in the sensor frame (module docstring).
+    """A model of the sensor from its (N, 3) return directions (or positions) in the sensor frame.
 
     A ring lattice gives a ``"spinning"`` model whose ``ring_elevations_deg`` and
-    ``azimuth_step_deg`` are estimated; anything else an ``"unstructured"`` one.
+    ``azimuth_step_deg`` are estimated; anything else an ``"unstructured"`` one (module docstring).
     """
-    u = np.asarray(directions_sensor, dtype=np.float64)
-    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
-    el = np.degrees(np.arcsin(np.clip(u[:, 2], -1.0, 1.0)))
-    az = np.degrees(np.arctan2(u[:, 1], u[:, 0]))
+    from ._sensor_scan import band_medians, slice_gaps
+
+    u = np.asarray(directions_sensor, dtype=np.float64).reshape(-1, 3)
+    if len(u) > SECTOR_SUBSAMPLE_ABOVE:
+        az = np.degrees(np.arctan2(u[:, 1], u[:, 0]))
+        keep = (np.floor((az + 180.0) / 2.0).astype(np.int64) % 8) == 0
+        if keep.sum() >= MIN_RETURNS_FOR_RINGS * 8:
+            u = u[keep]
+    el, az = _angles_deg(u)
     span = (float(el.min()), float(el.max())) if len(el) else (0.0, 0.0)
     unstructured = SensorModel(name="estimated", title="not named", kind="unstructured", vertical_fov_deg=span,
                                source="estimated", estimated=("angular step of the pattern",))
@@ -483,23 +502,16 @@ def estimate_sensor(directions_sensor: NDArray[np.float64]) -> SensorModel:
     step = _azimuth_step_deg(az, el)
     if step is None:
         return unstructured
-    mid, gap = _ring_gaps(az, el, step)
-    keep = gap > 0.02                       # two returns of one ring in one slice
+    mid, gap = slice_gaps(az, el, step)          # elevation gaps in azimuth slices one step wide
+    keep = gap > 0.02                            # not two returns of one ring in one slice
     mid, gap = mid[keep], gap[keep]
     if gap.size < 20:
         return unstructured
-    # Median ring gap per 1° band of elevation; bands without enough gaps take their neighbours'.
+    # Median ring gap per 1° band of elevation (bands with fewer than 5 gaps take their neighbours').
     band = np.floor(mid).astype(np.int64)
-    lo_b, hi_b = int(band.min()), int(band.max())
-    med = np.full(hi_b - lo_b + 1, np.nan)
-    norm = np.empty_like(gap)
-    for b in range(lo_b, hi_b + 1):
-        sel = band == b
-        if sel.sum() >= 5:
-            med[b - lo_b] = np.median(gap[sel])
-            norm[sel] = gap[sel] / med[b - lo_b]
-        else:
-            norm[sel] = np.nan
+    lo_b = int(band.min())
+    med = band_medians(band - lo_b, gap, int(band.max()) - lo_b + 1, 5)
+    norm = (gap / med[band - lo_b])[::4]         # every 4th gap is plenty for the quartiles
     ok = np.isfinite(norm)
     if ok.sum() < 20:
         return unstructured
@@ -508,13 +520,14 @@ def estimate_sensor(directions_sensor: NDArray[np.float64]) -> SensorModel:
         return unstructured
     have = np.flatnonzero(np.isfinite(med))
     med = np.interp(np.arange(med.size), have, med[have])
-    # Ring elevations: step through the span by the local gap, then move each to the median of its returns.
+    # Ring elevations: step through the span by the local gap, moving each to the median of its returns.
+    el_sorted = np.sort(el)
     rings: list[float] = []
     e = span[0]
     while e <= span[1] + 1e-9 and len(rings) < 1024:
         g = float(med[int(np.clip(np.floor(e) - lo_b, 0, med.size - 1))])
-        near = el[np.abs(el - e) < 0.5 * g]
-        e_ring = float(np.median(near)) if near.size else e
+        a, b = np.searchsorted(el_sorted, [e - 0.5 * g, e + 0.5 * g])
+        e_ring = float(np.median(el_sorted[a:b])) if b > a else e
         if rings and e_ring <= rings[-1] + 0.25 * g:
             e_ring = e
         rings.append(e_ring)
@@ -537,9 +550,8 @@ def resolve_sensor(sensor: str | SensorModel | None, directions_sensor: NDArray[
     model = get_sensor(sensor)
     if model.kind != "spinning" or len(directions_sensor) < MIN_RETURNS_FOR_RINGS:
         return model
-    u = np.asarray(directions_sensor, dtype=np.float64)
-    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
-    step = _azimuth_step_deg(np.degrees(np.arctan2(u[:, 1], u[:, 0])), np.degrees(np.arcsin(np.clip(u[:, 2], -1, 1))))
+    el, az = _angles_deg(np.asarray(directions_sensor, dtype=np.float64).reshape(-1, 3))
+    step = _azimuth_step_deg(az, el)
     if step is None:
         return model
     return replace(model, azimuth_step_deg=round(step, 5), estimated=model.estimated + ("azimuth step",))
@@ -548,22 +560,20 @@ def resolve_sensor(sensor: str | SensorModel | None, directions_sensor: NDArray[
 def pattern_step(directions: NDArray[np.float64], triangles: NDArray[np.int64] | None) -> float:
     """Angular step of an unstructured sample pattern [rad], from its view-sphere Delaunay triangles.
 
+    ``directions`` (N, 3): the samples' directions, or their positions relative to the sensor.
+
     For each direction its longest incident edge (chord of the unit vectors); the step is
     the :data:`PATTERN_STEP_QUANTILE` quantile of those. The angular spacing of a scan
     pattern does not depend on range, so one figure serves the whole pattern; a quantile,
     not a local value, so that the few returns around a hole (sky, a doorway seen through,
     a wall's end against the far floor) cannot widen the step there. 0 without triangles.
     """
+    from ._sensor_scan import longest_incident_chord
+
     u = np.asarray(directions, dtype=np.float64)
-    n = len(u)
-    if n == 0 or triangles is None or len(triangles) == 0:
+    if len(u) == 0 or triangles is None or len(triangles) == 0:
         return 0.0
-    t = np.asarray(triangles, dtype=np.int64)
-    longest = np.zeros(n)
-    for a, b in ((0, 1), (0, 2), (1, 2)):
-        c = np.linalg.norm(u[t[:, a]] - u[t[:, b]], axis=1)
-        np.maximum.at(longest, t[:, a], c)
-        np.maximum.at(longest, t[:, b], c)
+    longest = longest_incident_chord(u, triangles)
     has = longest > 0
     return float(np.quantile(longest[has], PATTERN_STEP_QUANTILE)) if has.any() else 0.0
 

@@ -16,7 +16,7 @@ has a normal set by its short side, where the range noise is as large as the sid
 ``normal_radius * 2^k``; in an enlarged neighbourhood (k >= 1) only faces whose
 ``normal_radius`` mean normal lies within :data:`FOOTPRINT_GATE_DEG` of face i's count
 (their raw normals are what is averaged), so that a wall metres away does not tilt the
-ground. Faces no longer than ``2 normal_radius / normal_scale`` (0.4 m by default) keep the
+ground. Faces no longer than ``2 normal_radius / normal_scale`` (0.8 m by default) keep the
 plain rule.
 
 >>> n = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
@@ -77,7 +77,7 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
     else:
         raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
     out = _unit(acc, normals)
-    if scale > 0 and longest is not None and len(longest):
+    if scale > 0 and longest is not None and len(longest) and float(np.max(longest)) * scale > radius:
         k = np.ceil(np.log2(np.maximum(scale * np.asarray(longest) / radius, 1.0)) - 1e-9)
         k = np.clip(k, 0, MAX_FOOTPRINT_DOUBLINGS).astype(np.int64)
         cos_gate = float(np.cos(np.radians(FOOTPRINT_GATE_DEG)))

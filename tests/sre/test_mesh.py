@@ -172,3 +172,21 @@ def test_range_rule_floors_the_step_at_two_voxels():
     plain = face_geometry(*(lambda m: (m.vertices, m.faces))(view_sphere_mesh(vox.points, o, 0.2)))
     ruled = view_sphere_mesh_geometry(vox.points, o, math.inf, 85.0, edge_rule=rule)[1]
     assert ruled.area.sum() == pytest.approx(plain.area.sum(), rel=1e-9)
+
+
+@pytest.mark.parametrize("sensor", ["hdl64", "kinect_v1", "unstructured"])
+def test_range_rule_table_kernel_equals_the_reference(sensor):
+    from sre._delaunay import view_sphere_triangles
+    from sre.mesh import EdgeRule
+    from sre.sensors import SensorModel, get_sensor
+
+    rng = np.random.default_rng(3)
+    pts = rng.normal(size=(2000, 3)) * [10, 10, 1] + [0, 0, -1.5]
+    model = (SensorModel(name="u", title="u", kind="unstructured", vertical_fov_deg=(-90, 90))
+             if sensor == "unstructured" else get_sensor(sensor))
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])   # the sensor turned 90° about z
+    rule = EdgeRule(sampling=model, world_to_sensor=R.T, ground_height=1.5, voxel_size=0.02)
+    o = np.array([0.3, -0.2, 0.1])
+    d = pts - o
+    tri = view_sphere_triangles(np.ascontiguousarray(d / np.linalg.norm(d, axis=1, keepdims=True)))
+    np.testing.assert_allclose(rule.table(pts, o, tri, fast=True), rule.table(pts, o, tri), rtol=1e-12, atol=1e-12)
