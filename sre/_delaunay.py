@@ -715,7 +715,7 @@ def unit_directions(points: NDArray[np.float64], origin: NDArray[np.float64], mi
 
 
 #: Columns of the per-vertex table of the range rule (:func:`edge_rule_table`).
-VX_RANGE, VX_GROUND_RANGE, VX_AZIMUTH, VX_ELEVATION, VX_COS_ELEVATION, VX_STEP_AZ, VX_STEP_EL, VX_ON_GROUND = range(8)
+VX_RANGE, VX_GROUND_RANGE, VX_UX, VX_UY, VX_UZ, VX_STEP_AZ, VX_STEP_EL, VX_ON_GROUND = range(8)
 VX_COLUMNS = 8
 #: Entries of the range rule's scalar array ``rp``: steps^2, ground factor, noise (constant, per r^2),
 #: tan(max incidence), ground height h, top of the ground band above the sensor origin (z - z_sensor).
@@ -723,29 +723,38 @@ RP_STEPS2, RP_GROUND, RP_NOISE0, RP_NOISE2, RP_TAN0, RP_HEIGHT, RP_BAND_TOP, RP_
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _edge_ok(points, origin, vx, rp, i, j) -> bool:
-    """The range rule for the edge (i, j) (sre.mesh): neighbouring samples, and a range step a surface can give."""
-    ri = vx[i, VX_RANGE]
-    rj = vx[j, VX_RANGE]
-    ux = (points[i, 0] - origin[0]) / ri - (points[j, 0] - origin[0]) / rj
-    uy = (points[i, 1] - origin[1]) / ri - (points[j, 1] - origin[1]) / rj
-    uz = (points[i, 2] - origin[2]) / ri - (points[j, 2] - origin[2]) / rj
-    chord = math.sqrt(ux * ux + uy * uy + uz * uz)
+def _edge_ok(vx, rp, i, j) -> bool:
+    """The range rule for the edge (i, j) (sre.mesh): neighbouring samples, and a range step a surface can give.
+
+    The chord c = u_i - u_j of the sensor-frame unit vectors is split along the azimuth and elevation
+    directions at their mean, e_az = (-m_y, m_x, 0) / h and e_el = (-m_z m_x, -m_z m_y, h^2) / (h |m|)
+    (m = u_i + u_j, h = |(m_x, m_y)|): to first order ``c . e_az = Δaz cos(el)`` and ``c . e_el = Δel``.
+    """
+    cx = vx[i, VX_UX] - vx[j, VX_UX]
+    cy = vx[i, VX_UY] - vx[j, VX_UY]
+    cz = vx[i, VX_UZ] - vx[j, VX_UZ]
+    chord2 = cx * cx + cy * cy + cz * cz
     da = max(vx[i, VX_STEP_AZ], vx[j, VX_STEP_AZ])
     de = max(vx[i, VX_STEP_EL], vx[j, VX_STEP_EL])
     if da == de:                      # isotropic sampling (or both floored by the voxel): the chord in steps
-        n2 = (chord / da) ** 2
+        n2 = chord2 / (da * da)
     else:
-        daz = vx[i, VX_AZIMUTH] - vx[j, VX_AZIMUTH]
-        if daz > math.pi:
-            daz -= 2.0 * math.pi
-        elif daz < -math.pi:
-            daz += 2.0 * math.pi
-        a = daz * 0.5 * (vx[i, VX_COS_ELEVATION] + vx[j, VX_COS_ELEVATION]) / da
-        b = (vx[i, VX_ELEVATION] - vx[j, VX_ELEVATION]) / de
-        n2 = a * a + b * b
+        mx = vx[i, VX_UX] + vx[j, VX_UX]
+        my = vx[i, VX_UY] + vx[j, VX_UY]
+        mz = vx[i, VX_UZ] + vx[j, VX_UZ]
+        h2 = mx * mx + my * my
+        h = math.sqrt(h2)
+        if h < 1e-12:                 # straight up or down: no azimuth there
+            n2 = chord2 / (min(da, de) ** 2)
+        else:
+            a = (my * cx - mx * cy) / (h * da)
+            b = (h2 * cz - mz * (mx * cx + my * cy)) / (h * math.sqrt(h2 + mz * mz) * de)
+            n2 = a * a + b * b
     if n2 > rp[RP_STEPS2]:
         return False
+    chord = math.sqrt(chord2)
+    ri = vx[i, VX_RANGE]
+    rj = vx[j, VX_RANGE]
     rb = 0.5 * (ri + rj)
     allow = rb * chord * rp[RP_TAN_EDGE]
     if vx[i, VX_ON_GROUND] > 0.0 and vx[j, VX_ON_GROUND] > 0.0:
@@ -780,8 +789,8 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     if longest > 4.0 * alpha * alpha or not twice_area > 0.0:
         return False
     use_range = vx.shape[0] > 0
-    if use_range and not (_edge_ok(points, origin, vx, rp, i0, i1) and _edge_ok(points, origin, vx, rp, i0, i2)
-                          and _edge_ok(points, origin, vx, rp, i1, i2)):
+    if use_range and not (_edge_ok(vx, rp, i0, i1) and _edge_ok(vx, rp, i0, i2)
+                          and _edge_ok(vx, rp, i1, i2)):
         return False
     if 2.0 * longest >= l0 + l1 + l2:  # obtuse or right: the smallest ball sits on the longest side
         radius2 = longest / 4.0
@@ -885,8 +894,9 @@ def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], wo
                     gaps: NDArray[np.float64], step: float, vertex_step: NDArray[np.float64]) -> NDArray[np.float64]:
     """The range rule's per-vertex table (``VX_*`` columns; :meth:`sre.mesh.EdgeRule.table` is the reference).
 
-    ``rings`` (R,) ring elevations [rad] ascending and ``gaps`` (R,) their larger adjacent gaps: each
-    vertex takes the gap of its nearest ring and ``step`` along azimuth; no rings: ``step`` both ways;
+    ``rings`` (R,) sines of the ring elevations, ascending, and ``gaps`` (R,) their larger adjacent gaps
+    [rad]: each vertex takes the gap of its nearest ring (nearest in sine) and ``step`` along azimuth;
+    no rings: ``step`` both ways;
     ``vertex_step`` (N,) given: each vertex its own step both ways (the angles are then not needed: 0).
     """
     n = points.shape[0]
@@ -910,35 +920,31 @@ def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], wo
         else:
             out[i, VX_GROUND_RANGE] = 0.0
             out[i, VX_ON_GROUND] = 0.0
-        if own:
-            out[i, VX_AZIMUTH] = 0.0
-            out[i, VX_ELEVATION] = 0.0
-            out[i, VX_COS_ELEVATION] = 0.0
-            out[i, VX_STEP_AZ] = max(vertex_step[i], floor)
-            out[i, VX_STEP_EL] = max(vertex_step[i], floor)
-            continue
         sx = world_to_sensor[0, 0] * ux + world_to_sensor[0, 1] * uy + world_to_sensor[0, 2] * uz
         sy = world_to_sensor[1, 0] * ux + world_to_sensor[1, 1] * uy + world_to_sensor[1, 2] * uz
         sz = world_to_sensor[2, 0] * ux + world_to_sensor[2, 1] * uy + world_to_sensor[2, 2] * uz
-        el = math.asin(min(max(sz, -1.0), 1.0))
+        out[i, VX_UX] = sx
+        out[i, VX_UY] = sy
+        out[i, VX_UZ] = sz
+        if own:
+            out[i, VX_STEP_AZ] = max(vertex_step[i], floor)
+            out[i, VX_STEP_EL] = max(vertex_step[i], floor)
+            continue
         if nr > 0:
             lo = 0
             hi = nr
-            while lo < hi:                     # first ring at or above el
+            while lo < hi:                     # first ring at or above: rings are given as sin(elevation)
                 mid = (lo + hi) >> 1
-                if rings[mid] < el:
+                if rings[mid] < sz:
                     lo = mid + 1
                 else:
                     hi = mid
             k = min(lo, nr - 1)
             k0 = max(k - 1, 0)
-            nearest = k0 if abs(rings[k0] - el) < abs(rings[k] - el) else k
+            nearest = k0 if abs(rings[k0] - sz) < abs(rings[k] - sz) else k
             de = gaps[nearest]
         else:
             de = step
-        out[i, VX_AZIMUTH] = math.atan2(sy, sx)
-        out[i, VX_ELEVATION] = el
-        out[i, VX_COS_ELEVATION] = math.cos(el)
         out[i, VX_STEP_AZ] = max(step, floor)
         out[i, VX_STEP_EL] = max(de, floor)
     return out

@@ -45,8 +45,10 @@ an incidence, can only produce samples so far apart. The rule (decisions beyond 
   sensor, so both are floored at ``2 v / r`` (v = ``voxel_size``, r = the sample's range).
 - **Neighbouring samples.** An edge p-q of a view-sphere triangle is kept only if it spans
   at most ``edge_steps`` (κ_n, default 2.5) sampling steps:
-  ``(Δaz · cos(el) / δ_a)² + (Δel / δ_e)² <= κ_n²`` (sensor-frame azimuth and elevation,
-  steps the larger of the two ends'; for an isotropic pattern ``chord(u_p, u_q) / δ``).
+  ``(Δaz · cos(el) / δ_a)² + (Δel / δ_e)² <= κ_n²`` (sensor-frame azimuth and elevation, to
+  first order: the chord of the two unit vectors split along the azimuth and elevation
+  directions at their mean; steps the larger of the two ends'; for an isotropic pattern
+  ``chord(u_p, u_q) / δ``).
   Triangles across a hole in the returns (sky, glass, a black car, out of range) span
   more steps and are dropped.
 - **A range step a surface can give.** With ``r_p, r_q`` the ranges, ``r̄`` their mean and
@@ -108,7 +110,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Callable, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -175,6 +177,16 @@ class EdgeRule:
     voxel_size: float = 0.0         # v [m]
     max_range: float = 100.0        # cap of the ground range ρ [m]
     vertex_steps: NDArray[np.float64] | None = None   # (N,) each vertex's own step [rad] instead of `sampling`
+    prepared: NDArray[np.float64] | None = None       # (N, 8) the table of the N points it was prepared for
+
+    def prepare(self, points: NDArray[np.float64], origin: NDArray[np.float64]) -> "EdgeRule":
+        """This rule with the fast table of ``points`` computed now (so that it can be computed beside
+        the triangulation); unchanged when the sampling needs the triangles (an unstructured pattern)."""
+        from dataclasses import replace
+
+        if self.vertex_steps is None and getattr(self.sampling, "needs_triangles", True):
+            return self
+        return replace(self, prepared=self.table(points, origin, None, fast=True))
 
     def for_centroids(self, mesh: "Mesh", origin: NDArray[np.float64]) -> "EdgeRule":
         """The rule for the centroid mesh (SPEC §4) of ``mesh``: each centroid's step is the angular size
@@ -189,10 +201,13 @@ class EdgeRule:
 
     def table(self, points: NDArray[np.float64], origin: NDArray[np.float64],
               triangles: NDArray[np.int64] | None, fast: bool = False) -> NDArray[np.float64]:
-        """(N, 8) per-sample columns of the kernel: range, ground range ρ, sensor azimuth, elevation,
-        cos(elevation), δ_a, δ_e (both floored at 2 v / r), in the ground band (1/0) [m, rad].
+        """(N, 8) per-sample columns of the kernel: range, ground range ρ, the unit vector in the sensor
+        frame (3), δ_a, δ_e (both floored at 2 v / r), in the ground band (1/0) [m, rad].
 
-        ``fast``: the numba kernel ``sre._delaunay.edge_rule_table`` (the same columns, to rounding)."""
+        ``fast``: the numba kernel ``sre._delaunay.edge_rule_table`` (the same columns, to rounding);
+        a table :meth:`prepare` computed for as many points is returned as is."""
+        if fast and self.prepared is not None and len(self.prepared) == len(points):
+            return self.prepared
         if fast:
             from ._delaunay import edge_rule_table
 
@@ -208,14 +223,13 @@ class EdgeRule:
                                    float(self.voxel_size), np.ascontiguousarray(rings, dtype=np.float64),
                                    np.ascontiguousarray(gaps, dtype=np.float64), float(step),
                                    np.ascontiguousarray(own, dtype=np.float64))
-        from ._delaunay import (VX_AZIMUTH, VX_COLUMNS, VX_COS_ELEVATION, VX_ELEVATION, VX_GROUND_RANGE, VX_ON_GROUND,
-                                VX_RANGE, VX_STEP_AZ, VX_STEP_EL)
+        from ._delaunay import (VX_COLUMNS, VX_GROUND_RANGE, VX_ON_GROUND, VX_RANGE, VX_STEP_AZ, VX_STEP_EL, VX_UX,
+                                VX_UY, VX_UZ)
 
         d = np.asarray(points, dtype=np.float64) - origin
         r = np.maximum(np.sqrt(np.einsum("ij,ij->i", d, d)), 1e-12)
         u = d / r[:, None]
         us = u @ np.asarray(self.world_to_sensor, dtype=np.float64).T
-        el = np.arcsin(np.clip(us[:, 2], -1.0, 1.0))
         if self.vertex_steps is not None:
             da = de = np.asarray(self.vertex_steps, dtype=np.float64)
         else:
@@ -230,9 +244,7 @@ class EdgeRule:
                                                    self.max_range)
         else:
             out[:, VX_GROUND_RANGE] = 0.0
-        out[:, VX_AZIMUTH] = np.arctan2(us[:, 1], us[:, 0])
-        out[:, VX_ELEVATION] = el
-        out[:, VX_COS_ELEVATION] = np.cos(el)
+        out[:, VX_UX], out[:, VX_UY], out[:, VX_UZ] = us[:, 0], us[:, 1], us[:, 2]
         out[:, VX_STEP_AZ] = np.maximum(da, floor)
         out[:, VX_STEP_EL] = np.maximum(de, floor)
         out[:, VX_ON_GROUND] = (d[:, 2] <= self.band_top) if self.ground_height > 0 else 0.0
@@ -256,20 +268,25 @@ class EdgeRule:
 def _edge_rule_reference(pts: NDArray[np.float64], o: NDArray[np.float64], tri: NDArray[np.int64],
                          vx: NDArray[np.float64], rp: NDArray[np.float64]) -> NDArray[np.bool_]:
     """Which triangles pass the range rule on all three edges (numpy; the kernel's ``_edge_ok``)."""
-    from ._delaunay import (RP_GROUND, RP_NOISE0, RP_NOISE2, RP_STEPS2, RP_TAN_EDGE, VX_AZIMUTH, VX_COS_ELEVATION,
-                            VX_ELEVATION, VX_GROUND_RANGE, VX_ON_GROUND, VX_RANGE, VX_STEP_AZ, VX_STEP_EL)
+    from ._delaunay import (RP_GROUND, RP_NOISE0, RP_NOISE2, RP_STEPS2, RP_TAN_EDGE, VX_GROUND_RANGE, VX_ON_GROUND,
+                            VX_RANGE, VX_STEP_AZ, VX_STEP_EL, VX_UX, VX_UZ)
 
-    u = (pts - o) / vx[:, VX_RANGE, None]
+    u = vx[:, VX_UX:VX_UZ + 1]
     ok = np.ones(len(tri), dtype=bool)
     for a, b in ((0, 1), (0, 2), (1, 2)):
         i, j = tri[:, a], tri[:, b]
-        chord = np.linalg.norm(u[i] - u[j], axis=1)
+        c, m = u[i] - u[j], u[i] + u[j]
+        chord = np.linalg.norm(c, axis=1)
         da = np.maximum(vx[i, VX_STEP_AZ], vx[j, VX_STEP_AZ])
         de = np.maximum(vx[i, VX_STEP_EL], vx[j, VX_STEP_EL])
-        daz = (vx[i, VX_AZIMUTH] - vx[j, VX_AZIMUTH] + np.pi) % (2.0 * np.pi) - np.pi
-        ce = 0.5 * (vx[i, VX_COS_ELEVATION] + vx[j, VX_COS_ELEVATION])
+        h2 = m[:, 0] ** 2 + m[:, 1] ** 2
+        h = np.sqrt(h2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            along = (m[:, 1] * c[:, 0] - m[:, 0] * c[:, 1]) / (h * da)                     # Δaz cos(el) / δ_a
+            up = (h2 * c[:, 2] - m[:, 2] * (m[:, 0] * c[:, 0] + m[:, 1] * c[:, 1])) / (
+                h * np.sqrt(h2 + m[:, 2] ** 2) * de)                                         # Δel / δ_e
         n2 = np.where(da == de, (chord / da) ** 2,
-                      (daz * ce / da) ** 2 + ((vx[i, VX_ELEVATION] - vx[j, VX_ELEVATION]) / de) ** 2)
+                      np.where(h < 1e-12, (chord / np.minimum(da, de)) ** 2, along ** 2 + up ** 2))
         rb = 0.5 * (vx[i, VX_RANGE] + vx[j, VX_RANGE])
         ground = (vx[i, VX_ON_GROUND] > 0) & (vx[j, VX_ON_GROUND] > 0)
         allow = np.maximum(rb * chord * rp[RP_TAN_EDGE], np.where(
@@ -300,7 +317,8 @@ def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], a
 def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
                               max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast",
                               refine: tuple[float, float, Literal["strict", "paper"]] | None = None,
-                              threads: int = 1, edge_rule: EdgeRule | None = None) -> tuple[Mesh, FaceGeometry]:
+                              threads: int = 1, edge_rule: EdgeRule | Callable[[], EdgeRule | None] | None = None
+                              ) -> tuple[Mesh, FaceGeometry]:
     """Single-sheet mesh of points seen from ``origin``, keeping triangles of enclosing radius <= alpha.
 
     Parameters
@@ -324,8 +342,10 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     threads : int
         Threads for the fast path's triangulation (>= 2: two halves at once, the same faces up
         to ties). The face pass always uses numba's threads.
-    edge_rule : EdgeRule, optional
-        The range-adaptive rule (module docstring); every edge of a kept triangle passes it.
+    edge_rule : EdgeRule or callable, optional
+        The range-adaptive rule (module docstring); every edge of a kept triangle passes it. A
+        callable returning the rule (or None) is called after the triangulation (the pipeline
+        prepares the rule meanwhile).
 
     Returns
     -------
@@ -362,6 +382,8 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
         tri = idx[hull.simplices.astype(np.int64)]
     else:
         raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
+    if callable(edge_rule):
+        edge_rule = edge_rule()
     if implementation == "fast":
         from ._delaunay import lift_and_filter
 

@@ -6,6 +6,7 @@ This module only composes the stages (``transform``, ``voxel``, ``mesh``, ``slop
 
 from __future__ import annotations
 
+import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
@@ -138,6 +139,19 @@ class _InlineExecutor:
         return f
 
 
+class _Once:
+    """A value computed on the first call, by whichever thread calls first; later calls wait for it."""
+
+    def __init__(self, fn: Any) -> None:
+        self._fn, self._lock, self._done, self._value = fn, threading.Lock(), False, None
+
+    def __call__(self) -> Any:
+        with self._lock:
+            if not self._done:
+                self._value, self._done = self._fn(), True
+            return self._value
+
+
 class _Clock:
     def __init__(self) -> None:
         self.ms: dict[str, float] = {}
@@ -223,23 +237,29 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         pts_s = pts[kept]
         pts_w = transform_points(T_ws, pts_s)
         origin = T_ws[:3, 3].copy()
-        model = resolve_sensor(named, pts_s)
-        edge_rule = edge_rule_for(model, p, T_wb, T_ws) if p.mesh_rule == "range" else None
     with clock.stage("voxel"):
         vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode)
+
+    def sensor_and_rule() -> tuple[SensorModel, Any]:
+        # The sensor model (named, or estimated from the returns) and the mesh's edge rule with the
+        # table of the voxel points: beside the triangulation, which needs neither.
+        with clock.stage("transform"):
+            model = resolve_sensor(named, pts_s)
+            if p.mesh_rule != "range":
+                return model, None
+            return model, edge_rule_for(model, p, T_wb, T_ws).prepare(vox.points, origin)
 
     def plane_and_modes() -> tuple[FieldOfView, VirtualPlane, list[ModeResult]]:
         with clock.stage("plane"):
             fov = fov_given if fov_given is not None else (
-                FieldOfView.from_returns(pts_s) if named is None else model.field_of_view(pts_s))
+                FieldOfView.from_returns(pts_s) if named is None else sensing.result()[0].field_of_view(pts_s))
             plane = virtual_plane(vox.points, T_wh, T_ws, p, fov)
         with clock.stage("ellipse"):
             return fov, plane, place_modes(plane, rob, p)
 
-    def centroid_mesh(centroid: NDArray[np.float64], faces_of: Mesh) -> Mesh:
+    def centroid_mesh(centroid: NDArray[np.float64], c_rule: Any) -> Mesh:
         with clock.stage("roughness"):
             c_edge = 2.0 * p.centroid_alpha_m if p.max_face_edge is None else p.max_face_edge
-            c_rule = None if edge_rule is None else edge_rule.for_centroids(faces_of, origin)
             return view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
                                              p.implementation, (p.face_area_limit, c_edge, p.refine_rule),
                                              threads=p.threads - 1, edge_rule=c_rule)[0]
@@ -254,13 +274,19 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     staged = None
     with (ThreadPoolExecutor(max_workers=p.threads - 1, thread_name_prefix="sre") if p.threads > 1
           else _InlineExecutor()) as pool:
+        sensing = pool.submit(sensor_and_rule)
         planes = pool.submit(plane_and_modes)
         with clock.stage("mesh"):
             mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha_m, p.max_incidence_deg, p.implementation,
                                                   (p.face_area_limit, p.face_edge_limit, p.refine_rule),
-                                                  threads=p.threads - 1, edge_rule=edge_rule)
+                                                  threads=p.threads - 1, edge_rule=lambda: sensing.result()[1])
             normal_raw, area, centroid = geo.normal, geo.area, geo.centroid
-        c_meshes = pool.submit(centroid_mesh, centroid, mesh)
+            model, edge_rule = sensing.result()
+        # The centroid mesh's rule (its centroids' steps and table): here, while its triangulation runs.
+        c_rule = _Once(lambda: None if edge_rule is None else edge_rule.for_centroids(mesh, origin).prepare(
+            centroid, origin))
+        c_meshes = pool.submit(centroid_mesh, centroid, c_rule)
+        c_rule()
         with clock.stage("slope"):
             normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, p.normal_scale,
                                     geo.edges.max(axis=1, initial=0.0))

@@ -49,20 +49,20 @@ SPEC §6 comes from a named model (:meth:`SensorModel.field_of_view`), else from
 
 Datasheet values (as published by the manufacturers; "not stated" keeps the SRE default):
 
-==========  ===============================  ========================================  ==========  ============  ===========
-name        sensor                           beams / vertical FOV                      horizontal  range [m]     noise (1σ)
-==========  ===============================  ========================================  ==========  ============  ===========
-vlp16       Velodyne VLP-16 (Puck)           16 rings, -15° .. +15° at 2°               0.1-0.4° ¹  max 100       3 cm ²
-hdl32       Velodyne HDL-32E                 32 rings, -30.67° .. +10.67° at 1.33°      0.08-0.33°  max 100       2 cm
-hdl64       Velodyne HDL-64E (S2, S3)        64 rings, +2° .. -24.33° ³                 0.08-0.35°  max 120       2 cm
-os1_64      Ouster OS1-64                    64 rings, -22.5° .. +22.5° (uniform) ⁴     512/1024/2048  0.8-120    3 cm ⁵
-os1_128     Ouster OS1-128                   128 rings, -22.5° .. +22.5° (uniform)      512/1024/2048  0.8-120    3 cm ⁵
-os0_64      Ouster OS0-64                    64 rings, -45° .. +45° (uniform)           512/1024/2048  0.3-50     3 cm ⁵
-os0_128     Ouster OS0-128                   128 rings, -45° .. +45° (uniform)          512/1024/2048  0.3-50     3 cm ⁵
-mid360      Livox Mid-360                    non-repetitive, -7° .. +52°, 360°          200k pts/s     0.1-70     2 cm, 0.15°
-kinect_v1   Microsoft Kinect v1              640 x 480 px over 57° x 43°                               0.8-4.0    1.5e-3·z² ⁶
-d435        Intel RealSense D435             848 x 480 px over 87° x 58° (depth)                       0.3-10     1e-2·z² ⁷
-==========  ===============================  ========================================  ==========  ============  ===========
+=========  ====================  ===================================  ===========  ========  ============
+name       sensor                beams / vertical field of view       horizontal   range m   noise (1σ)
+=========  ====================  ===================================  ===========  ========  ============
+vlp16      Velodyne VLP-16       16 rings, -15° .. +15° at 2°         0.1-0.4° ¹   ≤ 100     3 cm ²
+hdl32      Velodyne HDL-32E      32 rings, -30.67° .. +10.67°, 1.33°  0.08-0.33°   ≤ 100     2 cm
+hdl64      Velodyne HDL-64E      64 rings, +2° .. -24.33° ³           0.08-0.35°   ≤ 120     2 cm
+os1_64     Ouster OS1-64         64 rings, ±22.5°, uniform ⁴          512-2048 ⁸   0.8-120   3 cm ⁵
+os1_128    Ouster OS1-128        128 rings, ±22.5°, uniform           512-2048     0.8-120   3 cm ⁵
+os0_64     Ouster OS0-64         64 rings, ±45°, uniform              512-2048     0.3-50    3 cm ⁵
+os0_128    Ouster OS0-128        128 rings, ±45°, uniform             512-2048     0.3-50    3 cm ⁵
+mid360     Livox Mid-360         non-repetitive, -7° .. +52°          360°         0.1-70    2 cm, 0.15°
+kinect_v1  Microsoft Kinect v1   640 x 480 px, 57° x 43°              (pixels)     0.8-4.0   1.5e-3·z² ⁶
+d435       Intel RealSense D435  848 x 480 px, 87° x 58° (depth)      (pixels)     0.3-10    1e-2·z² ⁷
+=========  ====================  ===================================  ===========  ========  ============
 
 ¹ at 5-20 Hz; the step actually used is measured from the returns. ² "range accuracy up to
 ±3 cm (typical)", taken as 1σ. ³ nominal layout: upper block 32 lasers from +2° down at 1/3°,
@@ -72,6 +72,8 @@ first-generation OS1-64 units span 33.2° (±16.6°): pass ``sensor_fov`` or no 
 ⁵ "range repeatability (1σ) ±1.5 cm at SNR > 250, ±3 cm at SNR 100"; the larger is used.
 ⁶ the random error grows with the square of the depth, about 4 cm at 5 m (Khoshelham and
 Oude Elberink 2012). ⁷ "depth RMS error < 2 % at 2 m", i.e. 4 cm at 2 m, growing with z².
+⁸ columns per turn (512, 1024 or 2048 at 10 or 20 Hz), the preset assumes 1024; the Livox
+Mid-360 gives 200,000 points/s, 20,000 per 10 Hz frame.
 
 References
 ----------
@@ -181,6 +183,11 @@ class SensorModel:
     # ------------------------------------------------------------------ what the analysis reads
 
     @property
+    def needs_triangles(self) -> bool:
+        """Whether :meth:`angular_steps` needs the view-sphere triangles (a pattern measured from its returns)."""
+        return self.kind in ("unstructured", "non_repetitive")
+
+    @property
     def vertical_span_deg(self) -> float:
         """Vertical field of view [deg] (Eq. 8's ``fov_sensor``)."""
         return float(self.vertical_fov_deg[1] - self.vertical_fov_deg[0])
@@ -209,17 +216,17 @@ class SensorModel:
         -------
         (N,) ndarray, (N,) ndarray
             Spinning: the azimuth step, and the larger ring gap next to the nearest ring of
-            each direction's elevation. Others: the same isotropic step twice.
+            each direction's elevation (nearest in its sine). Others: the same isotropic step twice.
         """
         u = np.asarray(directions_sensor, dtype=np.float64)
         n = len(u)
         if self.kind == "spinning":
-            el = np.degrees(np.arcsin(np.clip(u[:, 2], -1.0, 1.0)))
-            rings = np.asarray(self.ring_elevations_deg)
+            sz = u[:, 2] / np.maximum(np.linalg.norm(u, axis=1), 1e-300)      # nearest ring in sin(elevation)
+            rings = np.sin(np.radians(np.asarray(self.ring_elevations_deg)))
             gaps = self.ring_gaps_deg()
-            k = np.clip(np.searchsorted(rings, el), 0, len(rings) - 1)
+            k = np.clip(np.searchsorted(rings, sz), 0, len(rings) - 1)
             k0 = np.clip(k - 1, 0, len(rings) - 1)
-            nearer = np.where(np.abs(rings[k0] - el) < np.abs(rings[k] - el), k0, k)
+            nearer = np.where(np.abs(rings[k0] - sz) < np.abs(rings[k] - sz), k0, k)
             de = np.radians(gaps[nearer])
             return np.full(n, math.radians(float(self.azimuth_step_deg))), de
         if self.kind == "camera":
@@ -231,15 +238,16 @@ class SensorModel:
         out = np.full(n, step)
         return out, out
 
-    def sampling_spec(self, directions_sensor: NDArray[np.float64],
-                      triangles: NDArray[np.int64] | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
-        """What :meth:`angular_steps` computes, for a kernel: (rings, gaps, step) [rad].
+    def sampling_spec(self, directions_sensor: NDArray[np.float64], triangles: NDArray[np.int64] | None = None
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        """What :meth:`angular_steps` computes, for a kernel: (rings, gaps, step).
 
-        Spinning: the ring elevations, each ring's larger adjacent gap, and the azimuth step
-        (a direction takes the gap of its nearest ring). Others: no rings and the isotropic step.
+        Spinning: the sines of the ring elevations, each ring's larger adjacent gap [rad] and the
+        azimuth step [rad] (a direction takes the gap of its nearest ring). Others: no rings and
+        the isotropic step [rad].
         """
         if self.kind == "spinning":
-            return (np.radians(np.asarray(self.ring_elevations_deg)), np.radians(self.ring_gaps_deg()),
+            return (np.sin(np.radians(np.asarray(self.ring_elevations_deg))), np.radians(self.ring_gaps_deg()),
                     math.radians(float(self.azimuth_step_deg)))
         if self.kind == "camera":
             step = math.radians(float(self.angular_step_deg))
@@ -323,6 +331,9 @@ class SensorModel:
         if self.kind == "spinning":
             el = self.ring_elevations_deg
             what = (f"{len(el)} rings {el[0]:.2f}° .. {el[-1]:.2f}°, azimuth step {self.azimuth_step_deg:.3f}°")
+            if self.source == "preset" and "azimuth step" in self.estimated:
+                lo, hi = self.azimuth_step_range_deg or (self.azimuth_step_deg, self.azimuth_step_deg)
+                what += f" (measured; datasheet {lo:g}-{hi:g}°)"
         elif self.kind == "camera":
             w, h = self.image_size or (0, 0)
             what = f"{w} x {h} px, pixel pitch {self.angular_step_deg:.3f}°"
@@ -332,8 +343,7 @@ class SensorModel:
             what = "no ring lattice: the pattern's angular step measured from the returns"
         head = (f"{self.title} (preset '{self.name}')" if self.source == "preset" else
                 "not named, estimated from the returns" if self.source == "estimated" else self.title)
-        est = f"; measured: {', '.join(self.estimated)}" if self.estimated and self.source != "estimated" else ""
-        return f"{head}: {what}{est}"
+        return f"{head}: {what}"
 
 
 def _optical_axis_is_z(returns_sensor: NDArray[np.float64] | None) -> bool:

@@ -387,3 +387,30 @@ def test_demo_fast_finds_the_door(capsys, tmp_path):
     for name in FIGURES:
         assert (tmp_path / name).read_bytes().startswith(PNG_SIGNATURE)
     assert json.loads((tmp_path / "report.json").read_text())["recommended_mode"] == "walk"
+
+
+# ----------------------------------------------------------------------------- sensor models
+
+
+def test_sensor_option_matches_analyze_and_prints_the_model(capsys, scan_files):
+    code, out, err = run(capsys, "analyze", str(scan_files["npy"]), "--sensor-to-base", SENSOR_TO_BASE,
+                         "--no-layers", "--sensor", "Kinect-v1", "--json")
+    assert code == 0, err
+    ref = sre.analyze(floor_and_wall(), sensor_to_base={"position": [0, 0, SENSOR_HEIGHT_M],
+                                                        "orientation": [0, 0, 0, 1]}, grid=False, sensor="kinect_v1")
+    report = json.loads(out)
+    assert report["sensor"]["name"] == "kinect_v1" and report["sensor"]["source"] == "preset"
+    assert_same(without_timings(report), without_timings(json.loads(json.dumps(ref.report))))
+    code, out, _ = run(capsys, "analyze", str(scan_files["npy"]), "--sensor-to-base", SENSOR_TO_BASE, "--no-layers",
+                       "--sensor", "kinect_v1")
+    assert code == 0 and "sensor model: Microsoft Kinect v1 (preset 'kinect_v1')" in out
+
+
+def test_without_a_sensor_the_summary_says_what_was_estimated(capsys, scan_files):
+    code, out, _ = run(capsys, "analyze", str(scan_files["npy"]), "--sensor-to-base", SENSOR_TO_BASE, "--no-layers")
+    assert code == 0 and "sensor model: not named, estimated from the returns" in out
+
+
+def test_unknown_sensor_exits_2_listing_the_names(capsys, scan_files):
+    code, _, err = run(capsys, "analyze", str(scan_files["npy"]), "--sensor", "lidar")
+    assert code == 2 and err.startswith("sre: error: argument --sensor: unknown sensor 'lidar'; known: vlp16")

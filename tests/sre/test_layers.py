@@ -498,25 +498,14 @@ def test_empty_mesh_gives_all_unknown():
 # --------------------------------------------------------------------------- face sampling kernel
 
 def _reference_sliver(a, e0, e1, spacing, kk, ar):
-    """Samples of one face by the sliver scheme of ``sre.layers._sliver_grid_py`` (None if not a sliver)."""
-    ax, ay, az = a
-    e0x, e0y, e0z = e0
-    e1x, e1y, e1z = e1
-    bx, by, bz = ax + e0x, ay + e0y, az + e0z
-    cx, cy, cz = ax + e1x, ay + e1y, az + e1z
-    l_ab = e0x * e0x + e0y * e0y + e0z * e0z
-    l_ac = e1x * e1x + e1y * e1y + e1z * e1z
-    l_bc = (cx - bx) ** 2 + (cy - by) ** 2 + (cz - bz) ** 2
-    if l_ab <= l_ac and l_ab <= l_bc:
-        p, q, x, lq, lo = (ax, ay, az), (bx, by, bz), (cx, cy, cz), l_ab, max(l_ac, l_bc)
-    elif l_ac <= l_bc:
-        p, q, x, lq, lo = (ax, ay, az), (cx, cy, cz), (bx, by, bz), l_ac, max(l_ab, l_bc)
-    else:
-        p, q, x, lq, lo = (bx, by, bz), (cx, cy, cz), (ax, ay, az), l_bc, max(l_ab, l_ac)
-    ku = max(1, int(min(np.ceil(np.sqrt(lq) / spacing - 1e-9), 256.0)))
-    kt = max(1, int(min(np.ceil(np.sqrt(lo) / spacing - 1e-9), 256.0)))
-    if 2 * ku * kt > kk * kk:
+    """Samples of one face by the sliver scheme of ``sre.layers`` (None if not a sliver); the grid choice is
+    ``_sliver_grid_py`` itself (pure Python), the samples, weights and tops are recomputed here."""
+    from sre.layers import _sliver_grid_py
+
+    ku, kt, *pqx = _sliver_grid_py(*a, *e0, *e1, spacing, kk)
+    if ku == 0:
         return None
+    p, q, x = pqx[0:3], pqx[3:6], pqx[6:9]
     pts, tops, weights = [], [], []
 
     def at(k, u, t):

@@ -104,7 +104,7 @@ def test_returned_geometry_matches_the_faces():
         np.testing.assert_allclose(getattr(geo, name), getattr(again, name), atol=1e-12)
 
 
-# --------------------------------------------------------------------------- the range-adaptive rule (mesh_rule "range")
+# --------------------------------------------------------------------------- the range-adaptive rule
 
 def _two_ground_rings(az_deg, rings_deg=(-5.0, -3.0), h=1.7):
     """Returns of two rings on level ground h below the origin, at the given azimuths [deg]."""
