@@ -789,10 +789,9 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     if longest > 4.0 * alpha * alpha or not twice_area > 0.0:
         return False
     use_range = vx.shape[0] > 0
-    if use_range and not (_edge_ok(vx, rp, i0, i1) and _edge_ok(vx, rp, i0, i2)
-                          and _edge_ok(vx, rp, i1, i2)):
-        return False
-    if 2.0 * longest >= l0 + l1 + l2:  # obtuse or right: the smallest ball sits on the longest side
+    if alpha == math.inf:              # no alpha cap (the range rule's default): no ball to measure
+        radius2 = 0.0
+    elif 2.0 * longest >= l0 + l1 + l2:  # obtuse or right: the smallest ball sits on the longest side
         radius2 = longest / 4.0
     else:
         radius2 = l0 * l1 * l2 / (4.0 * twice_area * twice_area)  # (abc / 4A)^2, 2A = |n|
@@ -805,12 +804,18 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     towards = nx * sx + ny * sy + nz * sz
     dist = max(math.sqrt(sx * sx + sy * sy + sz * sz), 1e-12)
     if use_range:  # the veil test, as oblique as the level ground plane would be seen in that direction
-        tan_lim = rp[RP_TAN0]
+        tan2 = rp[RP_TAN0] * rp[RP_TAN0]
         s = sz / dist                                     # sine of the depression of the line of sight
         if rp[RP_HEIGHT] > 0.0 and s > 1e-9 and rp[RP_GROUND] > 0.0 and gz - origin[2] <= rp[RP_BAND_TOP]:
-            tan_lim = max(tan_lim, rp[RP_GROUND] * math.sqrt(max(1.0 - s * s, 0.0)) / s)
-        cos_max_incidence = 1.0 / math.sqrt(1.0 + tan_lim * tan_lim)
-    if radius2 > alpha * alpha or abs(towards) < cos_max_incidence * twice_area * dist:
+            tan2 = max(tan2, rp[RP_GROUND] * rp[RP_GROUND] * max(1.0 - s * s, 0.0) / (s * s))
+        seen = twice_area * dist                          # |towards| >= cos(limit) |n| |sight|, squared
+        if towards * towards * (1.0 + tan2) < seen * seen:
+            return False
+        if not (_edge_ok(vx, rp, i0, i1) and _edge_ok(vx, rp, i0, i2) and _edge_ok(vx, rp, i1, i2)):
+            return False
+    elif abs(towards) < cos_max_incidence * twice_area * dist:
+        return False
+    if radius2 > alpha * alpha:
         return False
     a = 0.5 * twice_area
     if rule == 1 and not (a <= max_area and math.sqrt(longest) <= max_edge):

@@ -384,6 +384,8 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
         raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
     if callable(edge_rule):
         edge_rule = edge_rule()
+    if refine is not None and refine[0] == math.inf and refine[1] == math.inf and refine[2] == "strict":
+        refine = None                    # no limit either way: nothing to refine
     if implementation == "fast":
         from ._delaunay import lift_and_filter
 
