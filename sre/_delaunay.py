@@ -715,7 +715,7 @@ def unit_directions(points: NDArray[np.float64], origin: NDArray[np.float64], mi
 
 
 #: Columns of the per-vertex table of the range rule (:func:`edge_rule_table`).
-VX_RANGE, VX_GROUND_RANGE, VX_UX, VX_UY, VX_UZ, VX_STEP_AZ, VX_STEP_EL, VX_ON_GROUND = range(8)
+VX_RANGE, VX_GROUND_RANGE, VX_UX, VX_UY, VX_UZ, VX_INV_STEP_AZ, VX_INV_STEP_EL, VX_ON_GROUND = range(8)
 VX_COLUMNS = 8
 #: Entries of the range rule's scalar array ``rp``: steps^2, ground factor, noise (constant, per r^2),
 #: tan(max incidence), ground height h, top of the ground band above the sensor origin (z - z_sensor).
@@ -729,37 +729,44 @@ def _edge_ok(vx, rp, i, j) -> bool:
     The chord c = u_i - u_j of the sensor-frame unit vectors is split along the azimuth and elevation
     directions at their mean, e_az = (-m_y, m_x, 0) / h and e_el = (-m_z m_x, -m_z m_y, h^2) / (h |m|)
     (m = u_i + u_j, h = |(m_x, m_y)|): to first order ``c . e_az = Δaz cos(el)`` and ``c . e_el = Δel``.
+    Both tests are written without roots or divisions (the table holds the steps' reciprocals).
     """
     cx = vx[i, VX_UX] - vx[j, VX_UX]
     cy = vx[i, VX_UY] - vx[j, VX_UY]
     cz = vx[i, VX_UZ] - vx[j, VX_UZ]
     chord2 = cx * cx + cy * cy + cz * cz
-    da = max(vx[i, VX_STEP_AZ], vx[j, VX_STEP_AZ])
-    de = max(vx[i, VX_STEP_EL], vx[j, VX_STEP_EL])
-    if da == de:                      # isotropic sampling (or both floored by the voxel): the chord in steps
-        n2 = chord2 / (da * da)
+    ia = min(vx[i, VX_INV_STEP_AZ], vx[j, VX_INV_STEP_AZ])     # 1 / the larger step of the two ends
+    ie = min(vx[i, VX_INV_STEP_EL], vx[j, VX_INV_STEP_EL])
+    k2 = rp[RP_STEPS2]
+    if ia == ie:                      # isotropic sampling (or both floored by the voxel): the chord in steps
+        if chord2 * ia * ia > k2:
+            return False
     else:
         mx = vx[i, VX_UX] + vx[j, VX_UX]
         my = vx[i, VX_UY] + vx[j, VX_UY]
         mz = vx[i, VX_UZ] + vx[j, VX_UZ]
         h2 = mx * mx + my * my
-        h = math.sqrt(h2)
-        if h < 1e-12:                 # straight up or down: no azimuth there
-            n2 = chord2 / (min(da, de) ** 2)
-        else:
-            a = (my * cx - mx * cy) / (h * da)
-            b = (h2 * cz - mz * (mx * cx + my * cy)) / (h * math.sqrt(h2 + mz * mz) * de)
-            n2 = a * a + b * b
-    if n2 > rp[RP_STEPS2]:
-        return False
-    chord = math.sqrt(chord2)
+        if h2 < 1e-24:                # straight up or down: no azimuth there
+            im = max(ia, ie)
+            if chord2 * im * im > k2:
+                return False
+        else:                         # (c.e_az ia)^2 + (c.e_el ie)^2 <= k2, times h2 |m|^2
+            m2 = h2 + mz * mz
+            na = my * cx - mx * cy
+            nb = h2 * cz - mz * (mx * cx + my * cy)
+            if na * na * ia * ia * m2 + nb * nb * ie * ie > k2 * h2 * m2:
+                return False
     ri = vx[i, VX_RANGE]
     rj = vx[j, VX_RANGE]
     rb = 0.5 * (ri + rj)
-    allow = rb * chord * rp[RP_TAN_EDGE]
-    if vx[i, VX_ON_GROUND] > 0.0 and vx[j, VX_ON_GROUND] > 0.0:
-        allow = max(allow, rp[RP_GROUND] * abs(vx[i, VX_GROUND_RANGE] - vx[j, VX_GROUND_RANGE]))
-    return abs(ri - rj) <= allow + rp[RP_NOISE0] + rp[RP_NOISE2] * rb * rb
+    excess = abs(ri - rj) - (rp[RP_NOISE0] + rp[RP_NOISE2] * rb * rb)   # beyond the noise allowance
+    if excess <= 0.0:
+        return True
+    if vx[i, VX_ON_GROUND] > 0.0 and vx[j, VX_ON_GROUND] > 0.0 \
+            and excess <= rp[RP_GROUND] * abs(vx[i, VX_GROUND_RANGE] - vx[j, VX_GROUND_RANGE]):
+        return True
+    t = rb * rp[RP_TAN_EDGE]
+    return excess * excess <= t * t * chord2
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -908,15 +915,21 @@ def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], wo
     out = np.empty((n, VX_COLUMNS))
     nr = rings.shape[0]
     own = vertex_step.shape[0] > 0
+    inv_2v = 1.0 / (2.0 * voxel) if voxel > 0.0 else math.inf
+    inv_step = 1.0 / step if step > 0.0 else math.inf
+    inv_gaps = np.empty(nr)
+    for q in range(nr):
+        inv_gaps[q] = 1.0 / gaps[q] if gaps[q] > 0.0 else math.inf
     for i in numba.prange(n):
         dx = points[i, 0] - origin[0]
         dy = points[i, 1] - origin[1]
         dz = points[i, 2] - origin[2]
         r = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
-        ux = dx / r
-        uy = dy / r
-        uz = dz / r
-        floor = 2.0 * voxel / r
+        inv_r = 1.0 / r
+        ux = dx * inv_r
+        uy = dy * inv_r
+        uz = dz * inv_r
+        inv_floor = r * inv_2v                 # 1 / (2 v / r): steps are floored at two voxels
         out[i, VX_RANGE] = r
         if ground_height > 0.0:
             s = -uz
@@ -932,8 +945,9 @@ def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], wo
         out[i, VX_UY] = sy
         out[i, VX_UZ] = sz
         if own:
-            out[i, VX_STEP_AZ] = max(vertex_step[i], floor)
-            out[i, VX_STEP_EL] = max(vertex_step[i], floor)
+            inv = min(1.0 / vertex_step[i], inv_floor) if vertex_step[i] > 0.0 else inv_floor
+            out[i, VX_INV_STEP_AZ] = inv
+            out[i, VX_INV_STEP_EL] = inv
             continue
         if nr > 0:
             lo = 0
@@ -947,11 +961,11 @@ def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], wo
             k = min(lo, nr - 1)
             k0 = max(k - 1, 0)
             nearest = k0 if abs(rings[k0] - sz) < abs(rings[k] - sz) else k
-            de = gaps[nearest]
+            inv_de = inv_gaps[nearest]
         else:
-            de = step
-        out[i, VX_STEP_AZ] = max(step, floor)
-        out[i, VX_STEP_EL] = max(de, floor)
+            inv_de = inv_step
+        out[i, VX_INV_STEP_AZ] = min(inv_step, inv_floor)
+        out[i, VX_INV_STEP_EL] = min(inv_de, inv_floor)
     return out
 
 
@@ -965,10 +979,10 @@ def face_angular_size(points: NDArray[np.float64], faces: NDArray[np.int64],
         dx = points[i, 0] - origin[0]
         dy = points[i, 1] - origin[1]
         dz = points[i, 2] - origin[2]
-        r = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
-        u[i, 0] = dx / r
-        u[i, 1] = dy / r
-        u[i, 2] = dz / r
+        inv_r = 1.0 / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
+        u[i, 0] = dx * inv_r
+        u[i, 1] = dy * inv_r
+        u[i, 2] = dz * inv_r
     out = np.empty(faces.shape[0])
     for f in numba.prange(faces.shape[0]):
         best = 0.0

@@ -202,7 +202,7 @@ class EdgeRule:
     def table(self, points: NDArray[np.float64], origin: NDArray[np.float64],
               triangles: NDArray[np.int64] | None, fast: bool = False) -> NDArray[np.float64]:
         """(N, 8) per-sample columns of the kernel: range, ground range ρ, the unit vector in the sensor
-        frame (3), δ_a, δ_e (both floored at 2 v / r), in the ground band (1/0) [m, rad].
+        frame (3), 1/δ_a, 1/δ_e (the steps floored at 2 v / r), in the ground band (1/0) [m, 1/rad].
 
         ``fast``: the numba kernel ``sre._delaunay.edge_rule_table`` (the same columns, to rounding);
         a table :meth:`prepare` computed for as many points is returned as is."""
@@ -215,7 +215,8 @@ class EdgeRule:
             if self.vertex_steps is not None:
                 rings, gaps, step, own = np.empty(0), np.empty(0), 0.0, self.vertex_steps
             else:
-                rings, gaps, step = self.sampling.sampling_spec(pts - origin, triangles)
+                rel = pts - origin if getattr(self.sampling, "needs_triangles", True) else pts   # only a pattern's
+                rings, gaps, step = self.sampling.sampling_spec(rel, triangles)                  # step needs them
                 own = np.empty(0)
             return edge_rule_table(pts, np.asarray(origin, dtype=np.float64),
                                    np.ascontiguousarray(self.world_to_sensor, dtype=np.float64),
@@ -223,8 +224,8 @@ class EdgeRule:
                                    float(self.voxel_size), np.ascontiguousarray(rings, dtype=np.float64),
                                    np.ascontiguousarray(gaps, dtype=np.float64), float(step),
                                    np.ascontiguousarray(own, dtype=np.float64))
-        from ._delaunay import (VX_COLUMNS, VX_GROUND_RANGE, VX_ON_GROUND, VX_RANGE, VX_STEP_AZ, VX_STEP_EL, VX_UX,
-                                VX_UY, VX_UZ)
+        from ._delaunay import (VX_COLUMNS, VX_GROUND_RANGE, VX_INV_STEP_AZ, VX_INV_STEP_EL, VX_ON_GROUND, VX_RANGE,
+                                VX_UX, VX_UY, VX_UZ)
 
         d = np.asarray(points, dtype=np.float64) - origin
         r = np.maximum(np.sqrt(np.einsum("ij,ij->i", d, d)), 1e-12)
@@ -245,8 +246,8 @@ class EdgeRule:
         else:
             out[:, VX_GROUND_RANGE] = 0.0
         out[:, VX_UX], out[:, VX_UY], out[:, VX_UZ] = us[:, 0], us[:, 1], us[:, 2]
-        out[:, VX_STEP_AZ] = np.maximum(da, floor)
-        out[:, VX_STEP_EL] = np.maximum(de, floor)
+        out[:, VX_INV_STEP_AZ] = 1.0 / np.maximum(da, floor)
+        out[:, VX_INV_STEP_EL] = 1.0 / np.maximum(de, floor)
         out[:, VX_ON_GROUND] = (d[:, 2] <= self.band_top) if self.ground_height > 0 else 0.0
         return out
 
@@ -269,7 +270,7 @@ def _edge_rule_reference(pts: NDArray[np.float64], o: NDArray[np.float64], tri: 
                          vx: NDArray[np.float64], rp: NDArray[np.float64]) -> NDArray[np.bool_]:
     """Which triangles pass the range rule on all three edges (numpy; the kernel's ``_edge_ok``)."""
     from ._delaunay import (RP_GROUND, RP_NOISE0, RP_NOISE2, RP_STEPS2, RP_TAN_EDGE, VX_GROUND_RANGE, VX_ON_GROUND,
-                            VX_RANGE, VX_STEP_AZ, VX_STEP_EL, VX_UX, VX_UZ)
+                            VX_INV_STEP_AZ, VX_INV_STEP_EL, VX_RANGE, VX_UX, VX_UZ)
 
     u = vx[:, VX_UX:VX_UZ + 1]
     ok = np.ones(len(tri), dtype=bool)
@@ -277,8 +278,8 @@ def _edge_rule_reference(pts: NDArray[np.float64], o: NDArray[np.float64], tri: 
         i, j = tri[:, a], tri[:, b]
         c, m = u[i] - u[j], u[i] + u[j]
         chord = np.linalg.norm(c, axis=1)
-        da = np.maximum(vx[i, VX_STEP_AZ], vx[j, VX_STEP_AZ])
-        de = np.maximum(vx[i, VX_STEP_EL], vx[j, VX_STEP_EL])
+        da = 1.0 / np.minimum(vx[i, VX_INV_STEP_AZ], vx[j, VX_INV_STEP_AZ])
+        de = 1.0 / np.minimum(vx[i, VX_INV_STEP_EL], vx[j, VX_INV_STEP_EL])
         h2 = m[:, 0] ** 2 + m[:, 1] ** 2
         h = np.sqrt(h2)
         with np.errstate(invalid="ignore", divide="ignore"):

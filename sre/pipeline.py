@@ -289,7 +289,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         c_rule()
         with clock.stage("slope"):
             normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, p.normal_scale,
-                                    geo.edges.max(axis=1, initial=0.0))
+                                    geo.edges)
             slope = slope_deg(normal)
         if spec is not None:
             with clock.stage("layers"):

@@ -29,7 +29,10 @@ the azimuth step (the median azimuth gap between consecutive returns of one ring
 ring spacing per elevation (the median elevation gap between consecutive returns in
 azimuth slices one step wide) and from it the ring elevations; when the gaps do not form a
 ring lattice (their interquartile ratio is below :data:`RING_LATTICE_MIN_IQR_RATIO`), the
-pattern is ``"unstructured"``. The estimated model says what it estimated
+pattern is ``"unstructured"``. Above :data:`SECTOR_SUBSAMPLE_ABOVE` returns the estimate reads
+every 8th 2° sector of azimuth (the rings and steps are the same in every sector; it takes
+about 1.5 ms for 30,000 returns). A depth camera's pixel rows look like rings to it, which
+serves the mesh as well. The estimated model says what it estimated
 (``SensorModel.estimated``) and the analysis report prints it. A named spinning sensor
 also measures its azimuth step from the returns, because it depends on the rotation rate
 the unit is set to (the datasheet range is kept for the report).
@@ -43,8 +46,8 @@ Eq. 8) and ``normal_radius`` (SPEC §3): at least :data:`NOISE_RADIUS_FACTOR` ti
 noise, the radius over which a lidar's noise averages out (0.3 m for 3 cm: then 95 % of the
 cells of a level floor read under 2° and of a 15° ramp within 1°, for the lidars of
 ``tests/sre/test_range_mesh.py``; 0.1 m, the default, for the cameras). A value the caller
-sets in ``params`` wins over the sensor's. An estimated model
-sets none of them: it only informs the mesh (SPEC §2) and the report. The field of view of
+sets in ``params`` wins over the sensor's. An estimated model sets none of them: it only
+informs the mesh (SPEC §2) and the report. The field of view of
 SPEC §6 comes from a named model (:meth:`SensorModel.field_of_view`), else from the returns.
 
 Datasheet values (as published by the manufacturers; "not stated" keeps the SRE default):

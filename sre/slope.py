@@ -60,8 +60,8 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
         pairs. Same neighbourhoods; sums differ only in floating-point order.
     scale : float
         ``normal_scale``: the footprint radius factor (module docstring); 0 = ``radius`` everywhere.
-    longest : (F,) ndarray, optional
-        Longest edge of each face [m]; needed when ``scale > 0``.
+    longest : (F,) or (F, 3) ndarray, optional
+        Longest edge of each face, or its three side lengths [m]; needed when ``scale > 0``.
     """
     if radius <= 0 or len(centroids) == 0:
         return np.array(normals, dtype=np.float64, copy=True)
@@ -78,7 +78,9 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
         raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
     out = _unit(acc, normals)
     if scale > 0 and longest is not None and len(longest) and float(np.max(longest)) * scale > radius:
-        k = np.ceil(np.log2(np.maximum(scale * np.asarray(longest) / radius, 1.0)) - 1e-9)
+        longest = np.asarray(longest)
+        longest = longest.max(axis=1) if longest.ndim == 2 else longest
+        k = np.ceil(np.log2(np.maximum(scale * longest / radius, 1.0)) - 1e-9)
         k = np.clip(k, 0, MAX_FOOTPRINT_DOUBLINGS).astype(np.int64)
         cos_gate = float(np.cos(np.radians(FOOTPRINT_GATE_DEG)))
         base = out.copy()
