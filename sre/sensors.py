@@ -63,7 +63,7 @@ os1_128    Ouster OS1-128        128 rings, ±22.5°, uniform           512-2048
 os0_64     Ouster OS0-64         64 rings, ±45°, uniform              512-2048     0.3-50    3 cm ⁵
 os0_128    Ouster OS0-128        128 rings, ±45°, uniform             512-2048     0.3-50    3 cm ⁵
 mid360     Livox Mid-360         non-repetitive, -7° .. +52°          360°         0.1-70    2 cm, 0.15°
-kinect_v1  Microsoft Kinect v1   640 x 480 px, 57° x 43°              (pixels)     0.8-4.0   1.5e-3·z² ⁶
+kinect_v1  Microsoft Kinect v1   640 x 480 px, 57° x 43°              (pixels)     0.8-8 ⁹   1.5e-3·z² ⁶
 d435       Intel RealSense D435  848 x 480 px, 87° x 58° (depth)      (pixels)     0.3-10    1e-2·z² ⁷
 =========  ====================  ===================================  ===========  ========  ============
 
@@ -76,7 +76,9 @@ first-generation OS1-64 units span 33.2° (±16.6°): pass ``sensor_fov`` or no 
 ⁶ the random error grows with the square of the depth, about 4 cm at 5 m (Khoshelham and
 Oude Elberink 2012). ⁷ "depth RMS error < 2 % at 2 m", i.e. 4 cm at 2 m, growing with z².
 ⁸ columns per turn (512, 1024 or 2048 at 10 or 20 Hz), the preset assumes 1024; the Livox
-Mid-360 gives 200,000 points/s, 20,000 per 10 Hz frame.
+Mid-360 gives 200,000 points/s, 20,000 per 10 Hz frame. ⁹ the SDK's recommended range is
+0.8-4 m; the device reports depth to about 8 m (with about 10 cm of noise there), which the
+preset keeps rather than dropping.
 
 References
 ----------
@@ -413,7 +415,7 @@ PRESETS: dict[str, SensorModel] = {m.name: m for m in (
                 max_range_m=70.0, range_noise_m=0.02, angular_noise_deg=0.15, source="preset",
                 reference="Livox Mid-360 User Manual v1.0 (2023-01), Specifications",
                 notes="200,000 points/s at 10 Hz: 20,000 points per frame"),
-    _camera("kinect_v1", "Microsoft Kinect v1", (640, 480), (57.0, 43.0), (0.8, 4.0), 0.0, 1.5e-3,
+    _camera("kinect_v1", "Microsoft Kinect v1", (640, 480), (57.0, 43.0), (0.8, 8.0), 0.0, 1.5e-3,
             "Kinect for Windows SDK; Khoshelham and Oude Elberink, Sensors 12(2):1437 (2012)"),
     _camera("d435", "Intel RealSense D435", (848, 480), (87.0, 58.0), (0.3, 10.0), 0.0, 1.0e-2,
             "Intel RealSense D400 Series Product Family Datasheet rev. 013 (2022)"),
