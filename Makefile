@@ -8,11 +8,12 @@ STAMP  := $(VENV)/.installed
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml scripts/system-deps
+$(STAMP): pyproject.toml scripts/system-deps scripts/precompile.py
 	bash scripts/system-deps
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python scripts/precompile.py
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -26,6 +27,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	bash scripts/system-deps --browser
+	$(BIN)/python scripts/precompile.py
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)

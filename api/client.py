@@ -206,7 +206,7 @@ class Client:
                 pose: Any = None, sensor_to_base: Any = None, direction: float | None = None,
                 robot: Any = None, params: Mapping[str, Any] | None = None, grid: Mapping[str, Any] | None = None,
                 layers: list[str] | None = None, stamp: Any = None, frame_id: str | None = None,
-                dtype: str = "<f8") -> AnalyzeResult:
+                dtype: str = "<f8", sensor: str | None = None) -> AnalyzeResult:
         """``POST /v1/analyze`` one scan.
 
         Parameters
@@ -217,8 +217,8 @@ class Client:
             A PointCloud2 map instead of `points` (see :func:`api.pointcloud2.to_pointcloud2`).
         pose, sensor_to_base : 4 x 4 array_like or mapping, optional
             T_world_base and T_base_sensor (``{position, orientation | rpy}`` or ``{matrix}``).
-        direction, robot, params, grid, layers, stamp, frame_id
-            As in the contract (``api/README.md``).
+        direction, robot, params, grid, layers, stamp, frame_id, sensor
+            As in the contract (``api/README.md``); ``sensor`` is a preset name of :mod:`sre.sensors`.
 
         Returns
         -------
@@ -226,7 +226,8 @@ class Client:
         """
         optional = {"pose": _pose(pose), "sensor_to_base": _pose(sensor_to_base),
                     "direction": None if direction is None else float(direction), "robot": robot,
-                    "params": params, "grid": grid, "layers": layers, "stamp": stamp, "frame_id": frame_id}
+                    "params": params, "grid": grid, "layers": layers, "stamp": stamp, "frame_id": frame_id,
+                    "sensor": sensor}
         answer = decode_response(self._post("analyze", self._scan_body(points, cloud, dtype, optional)))
         return AnalyzeResult(version=answer["version"], stamp=answer.get("stamp"), frame_id=answer["frame_id"],
                              stats=answer["stats"], modes=answer["modes"],

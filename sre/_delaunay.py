@@ -714,10 +714,65 @@ def unit_directions(points: NDArray[np.float64], origin: NDArray[np.float64], mi
     return u[:m], idx[:m]
 
 
+#: Columns of the per-vertex table of the range rule (:func:`edge_rule_table`).
+VX_RANGE, VX_GROUND_RANGE, VX_UX, VX_UY, VX_UZ, VX_INV_STEP_AZ, VX_INV_STEP_EL, VX_ON_GROUND = range(8)
+VX_COLUMNS = 8
+#: Entries of the range rule's scalar array ``rp``: steps^2, ground factor, noise (constant, per r^2),
+#: tan(max incidence), ground height h, top of the ground band above the sensor origin (z - z_sensor).
+RP_STEPS2, RP_GROUND, RP_NOISE0, RP_NOISE2, RP_TAN0, RP_HEIGHT, RP_BAND_TOP, RP_TAN_EDGE = range(8)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _edge_ok(vx, rp, i, j) -> bool:
+    """The range rule for the edge (i, j) (sre.mesh): neighbouring samples, and a range step a surface can give.
+
+    The chord c = u_i - u_j of the sensor-frame unit vectors is split along the azimuth and elevation
+    directions at their mean, e_az = (-m_y, m_x, 0) / h and e_el = (-m_z m_x, -m_z m_y, h^2) / (h |m|)
+    (m = u_i + u_j, h = |(m_x, m_y)|): to first order ``c . e_az = Δaz cos(el)`` and ``c . e_el = Δel``.
+    Both tests are written without roots or divisions (the table holds the steps' reciprocals).
+    """
+    cx = vx[i, VX_UX] - vx[j, VX_UX]
+    cy = vx[i, VX_UY] - vx[j, VX_UY]
+    cz = vx[i, VX_UZ] - vx[j, VX_UZ]
+    chord2 = cx * cx + cy * cy + cz * cz
+    ia = min(vx[i, VX_INV_STEP_AZ], vx[j, VX_INV_STEP_AZ])     # 1 / the larger step of the two ends
+    ie = min(vx[i, VX_INV_STEP_EL], vx[j, VX_INV_STEP_EL])
+    k2 = rp[RP_STEPS2]
+    if ia == ie:                      # isotropic sampling (or both floored by the voxel): the chord in steps
+        if chord2 * ia * ia > k2:
+            return False
+    else:
+        mx = vx[i, VX_UX] + vx[j, VX_UX]
+        my = vx[i, VX_UY] + vx[j, VX_UY]
+        mz = vx[i, VX_UZ] + vx[j, VX_UZ]
+        h2 = mx * mx + my * my
+        if h2 < 1e-24:                # straight up or down: no azimuth there
+            im = max(ia, ie)
+            if chord2 * im * im > k2:
+                return False
+        else:                         # (c.e_az ia)^2 + (c.e_el ie)^2 <= k2, times h2 |m|^2
+            m2 = h2 + mz * mz
+            na = my * cx - mx * cy
+            nb = h2 * cz - mz * (mx * cx + my * cy)
+            if na * na * ia * ia * m2 + nb * nb * ie * ie > k2 * h2 * m2:
+                return False
+    ri = vx[i, VX_RANGE]
+    rj = vx[j, VX_RANGE]
+    rb = 0.5 * (ri + rj)
+    excess = abs(ri - rj) - (rp[RP_NOISE0] + rp[RP_NOISE2] * rb * rb)   # beyond the noise allowance
+    if excess <= 0.0:
+        return True
+    if vx[i, VX_ON_GROUND] > 0.0 and vx[j, VX_ON_GROUND] > 0.0 \
+            and excess <= rp[RP_GROUND] * abs(vx[i, VX_GROUND_RANGE] - vx[j, VX_GROUND_RANGE]):
+        return True
+    t = rb * rp[RP_TAN_EDGE]
+    return excess * excess <= t * t * chord2
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal, area,
-              centroid, edges, k) -> bool:
-    """Test triangle t and, when kept, write it at row k of the outputs."""
+              centroid, edges, k, vx, rp) -> bool:
+    """Test triangle t and, when kept, write it at row k of the outputs (``vx`` empty: no range rule)."""
     i0 = tri[t, 0]
     i1 = tri[t, 1]
     i2 = tri[t, 2]
@@ -740,7 +795,10 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
     if longest > 4.0 * alpha * alpha or not twice_area > 0.0:
         return False
-    if 2.0 * longest >= l0 + l1 + l2:  # obtuse or right: the smallest ball sits on the longest side
+    use_range = vx.shape[0] > 0
+    if alpha == math.inf:              # no alpha cap (the range rule's default): no ball to measure
+        radius2 = 0.0
+    elif 2.0 * longest >= l0 + l1 + l2:  # obtuse or right: the smallest ball sits on the longest side
         radius2 = longest / 4.0
     else:
         radius2 = l0 * l1 * l2 / (4.0 * twice_area * twice_area)  # (abc / 4A)^2, 2A = |n|
@@ -752,7 +810,19 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     sz = origin[2] - gz
     towards = nx * sx + ny * sy + nz * sz
     dist = max(math.sqrt(sx * sx + sy * sy + sz * sz), 1e-12)
-    if radius2 > alpha * alpha or abs(towards) < cos_max_incidence * twice_area * dist:
+    if use_range:  # the veil test, as oblique as the level ground plane would be seen in that direction
+        tan2 = rp[RP_TAN0] * rp[RP_TAN0]
+        s = sz / dist                                     # sine of the depression of the line of sight
+        if rp[RP_HEIGHT] > 0.0 and s > 1e-9 and rp[RP_GROUND] > 0.0 and gz - origin[2] <= rp[RP_BAND_TOP]:
+            tan2 = max(tan2, rp[RP_GROUND] * rp[RP_GROUND] * max(1.0 - s * s, 0.0) / (s * s))
+        seen = twice_area * dist                          # |towards| >= cos(limit) |n| |sight|, squared
+        if towards * towards * (1.0 + tan2) < seen * seen:
+            return False
+        if not (_edge_ok(vx, rp, i0, i1) and _edge_ok(vx, rp, i0, i2) and _edge_ok(vx, rp, i1, i2)):
+            return False
+    elif abs(towards) < cos_max_incidence * twice_area * dist:
+        return False
+    if radius2 > alpha * alpha:
         return False
     a = 0.5 * twice_area
     if rule == 1 and not (a <= max_area and math.sqrt(longest) <= max_edge):
@@ -788,7 +858,8 @@ _LIFT_BLOCK = 8192
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64], alpha: float,
-          cos_max_incidence: float, max_area: float, max_edge: float, rule: int):
+          cos_max_incidence: float, max_area: float, max_edge: float, rule: int, vx: NDArray[np.float64],
+          rp: NDArray[np.float64]):
     n = tri.shape[0]
     faces = np.empty((n, 3), dtype=np.int64)
     normal = np.empty((n, 3))
@@ -801,7 +872,7 @@ def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[n
         k = blk * _LIFT_BLOCK
         for t in range(blk * _LIFT_BLOCK, min(n, (blk + 1) * _LIFT_BLOCK)):
             if _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal,
-                         area, centroid, edges, k):
+                         area, centroid, edges, k, vx, rp):
                 k += 1
         kept[blk + 1] = k - blk * _LIFT_BLOCK
     for blk in range(n_blocks):
@@ -829,17 +900,123 @@ def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[n
 REFINE_RULES = {None: 0, "strict": 1, "paper": 2}
 
 
+@numba.njit(cache=True, nogil=True, parallel=True)
+def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], world_to_sensor: NDArray[np.float64],
+                    ground_height: float, max_range: float, band_top: float, voxel: float, rings: NDArray[np.float64],
+                    gaps: NDArray[np.float64], step: float, vertex_step: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The range rule's per-vertex table (``VX_*`` columns; :meth:`sre.mesh.EdgeRule.table` is the reference).
+
+    ``rings`` (R,) sines of the ring elevations, ascending, and ``gaps`` (R,) their larger adjacent gaps
+    [rad]: each vertex takes the gap of its nearest ring (nearest in sine) and ``step`` along azimuth;
+    no rings: ``step`` both ways;
+    ``vertex_step`` (N,) given: each vertex its own step both ways (the angles are then not needed: 0).
+    """
+    n = points.shape[0]
+    out = np.empty((n, VX_COLUMNS))
+    nr = rings.shape[0]
+    own = vertex_step.shape[0] > 0
+    inv_2v = 1.0 / (2.0 * voxel) if voxel > 0.0 else math.inf
+    inv_step = 1.0 / step if step > 0.0 else math.inf
+    inv_gaps = np.empty(nr)
+    for q in range(nr):
+        inv_gaps[q] = 1.0 / gaps[q] if gaps[q] > 0.0 else math.inf
+    for i in numba.prange(n):
+        dx = points[i, 0] - origin[0]
+        dy = points[i, 1] - origin[1]
+        dz = points[i, 2] - origin[2]
+        r = max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
+        inv_r = 1.0 / r
+        ux = dx * inv_r
+        uy = dy * inv_r
+        uz = dz * inv_r
+        inv_floor = r * inv_2v                 # 1 / (2 v / r): steps are floored at two voxels
+        out[i, VX_RANGE] = r
+        if ground_height > 0.0:
+            s = -uz
+            out[i, VX_GROUND_RANGE] = min(ground_height / s, max_range) if s > 0.0 else max_range
+            out[i, VX_ON_GROUND] = 1.0 if dz <= band_top else 0.0
+        else:
+            out[i, VX_GROUND_RANGE] = 0.0
+            out[i, VX_ON_GROUND] = 0.0
+        sx = world_to_sensor[0, 0] * ux + world_to_sensor[0, 1] * uy + world_to_sensor[0, 2] * uz
+        sy = world_to_sensor[1, 0] * ux + world_to_sensor[1, 1] * uy + world_to_sensor[1, 2] * uz
+        sz = world_to_sensor[2, 0] * ux + world_to_sensor[2, 1] * uy + world_to_sensor[2, 2] * uz
+        out[i, VX_UX] = sx
+        out[i, VX_UY] = sy
+        out[i, VX_UZ] = sz
+        if own:
+            inv = min(1.0 / vertex_step[i], inv_floor) if vertex_step[i] > 0.0 else inv_floor
+            out[i, VX_INV_STEP_AZ] = inv
+            out[i, VX_INV_STEP_EL] = inv
+            continue
+        if nr > 0:
+            lo = 0
+            hi = nr
+            while lo < hi:                     # first ring at or above: rings are given as sin(elevation)
+                mid = (lo + hi) >> 1
+                if rings[mid] < sz:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            k = min(lo, nr - 1)
+            k0 = max(k - 1, 0)
+            nearest = k0 if abs(rings[k0] - sz) < abs(rings[k] - sz) else k
+            inv_de = inv_gaps[nearest]
+        else:
+            inv_de = inv_step
+        out[i, VX_INV_STEP_AZ] = min(inv_step, inv_floor)
+        out[i, VX_INV_STEP_EL] = min(inv_de, inv_floor)
+    return out
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def face_angular_size(points: NDArray[np.float64], faces: NDArray[np.int64],
+                      origin: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(F,) the longest side of each face as seen from ``origin``: the chord of its vertices' unit vectors [rad]."""
+    n = points.shape[0]
+    u = np.empty((n, 3))
+    for i in numba.prange(n):
+        dx = points[i, 0] - origin[0]
+        dy = points[i, 1] - origin[1]
+        dz = points[i, 2] - origin[2]
+        inv_r = 1.0 / max(math.sqrt(dx * dx + dy * dy + dz * dz), 1e-12)
+        u[i, 0] = dx * inv_r
+        u[i, 1] = dy * inv_r
+        u[i, 2] = dz * inv_r
+    out = np.empty(faces.shape[0])
+    for f in numba.prange(faces.shape[0]):
+        best = 0.0
+        for e in range(3):
+            a = faces[f, e]
+            b = faces[f, (e + 1) % 3]
+            c = (u[a, 0] - u[b, 0]) ** 2 + (u[a, 1] - u[b, 1]) ** 2 + (u[a, 2] - u[b, 2]) ** 2
+            best = max(best, c)
+        out[f] = math.sqrt(best)
+    return out
+
+
+_NO_TABLE = np.empty((0, VX_COLUMNS))
+_NO_RULE = np.zeros(8)
+
+
 def lift_and_filter(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64],
                     alpha: float, cos_max_incidence: float, max_area: float = math.inf, max_edge: float = math.inf,
-                    rule: str | None = None):
+                    rule: str | None = None, table: NDArray[np.float64] | None = None,
+                    rule_params: NDArray[np.float64] | None = None):
     """One pass over view-sphere triangles lifted to 3-D: keep, orient, measure and refine (see sre.mesh).
 
     A triangle is kept when its area is > 0, the radius of its smallest enclosing ball is
     <= ``alpha``, ``|cos(normal, line of sight)| >= cos_max_incidence`` and, with a ``rule``,
     it passes :func:`sre.mesh.refine_faces` for ``max_area`` [m^2] and ``max_edge`` [m]; kept
-    triangles are wound so that their normal faces ``origin``. Returns (faces, normal, area,
-    centroid, edges) of the kept triangles, as :func:`sre.mesh.face_geometry` defines them.
+    triangles are wound so that their normal faces ``origin``. With the range rule's per-vertex
+    ``table`` (:data:`VX_COLUMNS` columns) and ``rule_params`` (``RP_*`` entries), each edge
+    must also pass it and the incidence limit follows the ground plane (sre.mesh). Returns
+    (faces, normal, area, centroid, edges) of the kept triangles, as
+    :func:`sre.mesh.face_geometry` defines them.
     """
     if rule not in REFINE_RULES:
         raise ValueError(f"`refine_rule` must be 'strict' or 'paper', got {rule!r}")
-    return _lift(points, tri, origin, alpha, cos_max_incidence, float(max_area), float(max_edge), REFINE_RULES[rule])
+    vx = _NO_TABLE if table is None else np.ascontiguousarray(table, dtype=np.float64)
+    rp = _NO_RULE if rule_params is None else np.ascontiguousarray(rule_params, dtype=np.float64)
+    return _lift(points, tri, origin, alpha, cos_max_incidence, float(max_area), float(max_edge), REFINE_RULES[rule],
+                 vx, rp)

@@ -6,6 +6,7 @@ This module only composes the stages (``transform``, ``voxel``, ``mesh``, ``slop
 
 from __future__ import annotations
 
+import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
@@ -24,6 +25,7 @@ from .plane import FieldOfView, VirtualPlane, virtual_plane
 from .report import build_report
 from .robot import RobotProfile
 from .roughness import face_roughness
+from .sensors import SensorModel, edge_rule_for, get_sensor, params_for, resolve_sensor
 from .slope import slope_deg, smooth_normals
 from .transform import heading_frame, pose_to_matrix, transform_points
 from .voxel import VoxelResult, range_mask, voxel_filter
@@ -59,6 +61,7 @@ class Analysis:
     plane: VirtualPlane                   # §5-6
     modes: list[ModeResult]               # §7, in the robot's order of preference
     recommended_mode: str | None
+    sensor: SensorModel | None = None     # the sensor model used: named (sre.sensors) or estimated from the returns
     grid: dict[str, Any] | None = None    # layer grid metadata (sre.layers)
     layers: dict[str, NDArray[Any]] = field(default_factory=dict)
     layer_terms: dict[str, NDArray[Any]] = field(default_factory=dict, repr=False)  # LayerResult.terms
@@ -137,6 +140,19 @@ class _InlineExecutor:
         return f
 
 
+class _Once:
+    """A value computed on the first call, by whichever thread calls first; later calls wait for it."""
+
+    def __init__(self, fn: Any) -> None:
+        self._fn, self._lock, self._done, self._value = fn, threading.Lock(), False, None
+
+    def __call__(self) -> Any:
+        with self._lock:
+            if not self._done:
+                self._value, self._done = self._fn(), True
+            return self._value
+
+
 class _Clock:
     def __init__(self) -> None:
         self.ms: dict[str, float] = {}
@@ -151,7 +167,7 @@ class _Clock:
 def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, direction: float | None = None,
             robot: RobotProfile | Mapping[str, Any] | list[Any] | None = None,
             params: Params | Mapping[str, Any] | None = None, grid: Mapping[str, Any] | bool | None = None,
-            sensor_fov: Mapping[str, Any] | None = None) -> Analysis:
+            sensor_fov: Mapping[str, Any] | None = None, sensor: str | SensorModel | None = None) -> Analysis:
     """Run the SRE pipeline (SPEC §0-7, plus gridded layers) on one scan.
 
     Parameters
@@ -177,7 +193,14 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     sensor_fov : mapping or (R, 3) array_like, optional
         The field of view the sensor scanned, in the sensor frame: its ray directions (every
         ray, hit or not; e.g. ``scenes.SpinningLidar().directions()``), or ``{"elevation_deg":
-        (lo, hi), "azimuth_deg": (lo, hi)}`` [deg]; default: estimated from the returns (SPEC §6).
+        (lo, hi), "azimuth_deg": (lo, hi)}`` [deg]; default: the named sensor's, else estimated from the
+        returns (SPEC §6).
+    sensor : str or SensorModel, optional
+        The sensor, by name (``sre.sensors.SENSOR_NAMES``: "vlp16", "hdl64", "os1_128", "kinect_v1", ...)
+        or as a model. It sets the range limits, noise figures and field of view (params the caller
+        sets win) and the sampling the range-adaptive mesh expects (SPEC §2, :mod:`sre.mesh`).
+        Default: its rings and azimuth step are estimated from the returns (``Analysis.sensor``
+        and the report's ``sensor`` say what was estimated).
 
     Returns
     -------
@@ -193,7 +216,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     clock = _Clock()
     t_start = time.perf_counter()
     with clock.stage("transform"):
-        p = Params.from_mapping(params)
+        named = get_sensor(sensor) if sensor is not None else None
+        p = params_for(named, params)
         rob = RobotProfile.from_any(robot)
         spec = None
         if grid is not False:
@@ -217,19 +241,29 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     with clock.stage("voxel"):
         vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode)
 
+    def sensor_and_rule() -> tuple[SensorModel, Any]:
+        # The sensor model (named, or estimated from the returns) and the mesh's edge rule with the
+        # table of the voxel points: beside the triangulation, which needs neither.
+        with clock.stage("transform"):
+            model = resolve_sensor(named, pts_s)
+            if p.mesh_rule != "range":
+                return model, None
+            return model, edge_rule_for(model, p, T_wb, T_ws).prepare(vox.points, origin)
+
     def plane_and_modes() -> tuple[FieldOfView, VirtualPlane, list[ModeResult]]:
         with clock.stage("plane"):
-            fov = fov_given if fov_given is not None else FieldOfView.from_returns(pts_s)
+            fov = fov_given if fov_given is not None else (
+                FieldOfView.from_returns(pts_s) if named is None else sensing.result()[0].field_of_view(pts_s))
             plane = virtual_plane(vox.points, T_wh, T_ws, p, fov)
         with clock.stage("ellipse"):
             return fov, plane, place_modes(plane, rob, p)
 
-    def centroid_mesh(centroid: NDArray[np.float64]) -> Mesh:
+    def centroid_mesh(centroid: NDArray[np.float64], c_rule: Any) -> Mesh:
         with clock.stage("roughness"):
             c_edge = 2.0 * p.centroid_alpha_m if p.max_face_edge is None else p.max_face_edge
             return view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
-                                             p.implementation, (p.max_face_area, c_edge, p.refine_rule),
-                                             threads=p.threads - 1)[0]
+                                             p.implementation, (p.face_area_limit, c_edge, p.refine_rule),
+                                             threads=p.threads - 1, edge_rule=c_rule)[0]
 
     # The virtual plane and the ellipses need only the cloud, the centroid mesh only the face
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
@@ -241,15 +275,22 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     staged = None
     with (ThreadPoolExecutor(max_workers=p.threads - 1, thread_name_prefix="sre") if p.threads > 1
           else _InlineExecutor()) as pool:
+        sensing = pool.submit(sensor_and_rule)
         planes = pool.submit(plane_and_modes)
         with clock.stage("mesh"):
-            mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha, p.max_incidence_deg, p.implementation,
-                                                  (p.max_face_area, p.face_edge_limit, p.refine_rule),
-                                                  threads=p.threads - 1)
+            mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha_m, p.max_incidence_deg, p.implementation,
+                                                  (p.face_area_limit, p.face_edge_limit, p.refine_rule),
+                                                  threads=p.threads - 1, edge_rule=lambda: sensing.result()[1])
             normal_raw, area, centroid = geo.normal, geo.area, geo.centroid
-        c_meshes = pool.submit(centroid_mesh, centroid)
+            model, edge_rule = sensing.result()
+        # The centroid mesh's rule (its centroids' steps and table): here, while its triangulation runs.
+        c_rule = _Once(lambda: None if edge_rule is None else edge_rule.for_centroids(mesh, origin).prepare(
+            centroid, origin))
+        c_meshes = pool.submit(centroid_mesh, centroid, c_rule)
+        c_rule()
         with clock.stage("slope"):
-            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation)
+            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, p.normal_scale,
+                                    geo.edges)
             slope = slope_deg(normal)
         if spec is not None:
             with clock.stage("layers"):
@@ -269,7 +310,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
             mesh=mesh, face_normal_raw=normal_raw, face_normal=normal, face_area_m2=area, face_centroid=centroid,
             face_slope_deg=slope, centroid_mesh=c_mesh,
             centroid_vertex_face=np.arange(len(centroid), dtype=np.int64), face_roughness=rough,
-            face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=modes, recommended_mode=recommended)
+            face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=modes, recommended_mode=recommended,
+            sensor=model)
 
         def report() -> dict[str, Any]:
             with clock.stage("report"):

@@ -301,6 +301,10 @@ class SpinningLidar:
         Nodding head: the whole sweep is repeated once per tilt with the sensor pitched by
         that angle about its y axis (positive = nose down) about the sensor origin. All
         rays and points are expressed in the *untilted* sensor frame.
+    ring_elevations_deg : tuple of float, optional
+        Explicit, possibly non-uniform ring elevations [deg] (an HDL-64E's two blocks); then
+        ``rings``, ``fov_down_deg`` and ``fov_up_deg`` are taken from them (their number, lowest
+        and highest) and any values given for those are replaced.
 
     Examples
     --------
@@ -321,8 +325,22 @@ class SpinningLidar:
     min_range_m: float = 0.3
     max_range_m: float = 100.0
     tilts_deg: tuple[float, ...] = (0.0,)
+    ring_elevations_deg: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.ring_elevations_deg is not None:
+            el = self.ring_elevations_deg
+            if isinstance(el, (str, bytes)) or not hasattr(el, "__len__") or len(el) == 0:
+                raise InvalidInputError(f"`ring_elevations_deg` must be a non-empty tuple of angles, got {el!r}",
+                                        field="ring_elevations_deg")
+            e = tuple(sorted(_real("ring_elevations_deg", x) for x in el))
+            if len(set(e)) != len(e):
+                raise InvalidInputError("`ring_elevations_deg` must not repeat an elevation",
+                                        field="ring_elevations_deg")
+            object.__setattr__(self, "ring_elevations_deg", e)
+            object.__setattr__(self, "rings", len(e))
+            object.__setattr__(self, "fov_down_deg", e[0])
+            object.__setattr__(self, "fov_up_deg", e[-1])
         _count("rings", self.rings)
         up, down = _real("fov_up_deg", self.fov_up_deg), _real("fov_down_deg", self.fov_down_deg)
         if not -90.0 <= down <= up <= 90.0:
@@ -340,6 +358,26 @@ class SpinningLidar:
             raise InvalidInputError("every tilt must be in (-90, 90) deg", field="tilts_deg")
         object.__setattr__(self, "tilts_deg", t)
 
+    @classmethod
+    def from_sensor(cls, sensor: Any, **overrides: Any) -> "SpinningLidar":
+        """The ray pattern of a spinning :class:`sre.sensors.SensorModel` (or preset name): its ring
+        elevations, azimuth step, range limits and range noise; ``overrides`` set any attribute.
+
+        >>> SpinningLidar.from_sensor("hdl64", azimuth_min_deg=-45.0, azimuth_max_deg=45.0).rings
+        64
+        """
+        from .sensors import get_sensor
+
+        m = get_sensor(sensor)
+        if m.kind != "spinning":
+            raise InvalidInputError(f"`sensor` must be a spinning lidar, got a {m.kind} model ({m.name})",
+                                    field="sensor")
+        kw: dict[str, Any] = {"ring_elevations_deg": m.ring_elevations_deg, "azimuth_step_deg": m.azimuth_step_deg,
+                              "noise_m": m.range_noise_m or 0.0, "min_range_m": m.min_range_m or 0.3,
+                              "max_range_m": m.max_range_m or 100.0}
+        kw.update(overrides)
+        return cls(**kw)
+
     @property
     def _full_circle(self) -> bool:
         return self.azimuth_max_deg - self.azimuth_min_deg >= 360.0 - 1e-9
@@ -347,6 +385,8 @@ class SpinningLidar:
     @property
     def elevations_deg(self) -> NDArray[np.float64]:
         """(rings,) ring elevations [deg], bottom ring first."""
+        if self.ring_elevations_deg is not None:
+            return np.array(self.ring_elevations_deg)
         if self.rings == 1:
             return np.array([0.5 * (self.fov_down_deg + self.fov_up_deg)])
         return np.linspace(self.fov_down_deg, self.fov_up_deg, self.rings)
