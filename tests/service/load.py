@@ -52,6 +52,7 @@ class LoadReport:
     admitted_s: list[float] = field(default_factory=list)
     health_s: list[float] = field(default_factory=list)
     health_failures: int = 0
+    client_lag_max_s: float = 0.0       # the longest the load client's own event loop was late (a stalled machine)
 
     def summary(self) -> dict[str, float | int | dict[str, int]]:
         """The figures, in seconds and requests per second."""
@@ -71,7 +72,8 @@ class LoadReport:
                                                           / percentile(self.sequential_s, 0.99), 2),
                 "health_probes": len(self.health_s), "health_failures": self.health_failures,
                 "health_p99_ms": round(percentile(self.health_s, 0.99) * 1e3, 1),
-                "health_max_ms": round(max(self.health_s) * 1e3, 1) if self.health_s else None}
+                "health_max_ms": round(max(self.health_s) * 1e3, 1) if self.health_s else None,
+                "client_lag_max_ms": round(self.client_lag_max_s * 1e3, 1)}
 
 
 def _loopback(url: str) -> str:
@@ -152,13 +154,21 @@ async def _load(url: str, body: bytes, *, unloaded: int, concurrency: int, susta
             elif code:
                 rep.codes[code] += 1
 
+        async def ticker() -> None:          # how late the client itself wakes: its own measurements' error
+            while not stop.is_set():
+                t = time.perf_counter()
+                await asyncio.sleep(HEALTH_PERIOD_S)
+                rep.client_lag_max_s = max(rep.client_lag_max_s, time.perf_counter() - t - HEALTH_PERIOD_S)
+
         prober = asyncio.create_task(health())
+        clock = asyncio.create_task(ticker())
         t0 = time.perf_counter()
         n = int(rep.offered_rps * overload_s)
         await asyncio.gather(*(one(t0 + i / rep.offered_rps) for i in range(n)))
         rep.overload_seconds = time.perf_counter() - t0
         stop.set()
         await prober
+        await clock
     return rep
 
 
