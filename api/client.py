@@ -237,13 +237,13 @@ class Client:
 
     # ------------------------------------------------------------------ terrain maps
     def create_map(self, *, grid: Mapping[str, Any] | None = None, robot: Any = None,
-                   params: Mapping[str, Any] | None = None, frame_id: str | None = None,
+                   params: Mapping[str, Any] | None = None, sensor: str | None = None, frame_id: str | None = None,
                    map_id: str | None = None) -> MapResult:
         """``POST /v1/maps``: a new, empty map (``MapResult.id`` names it in the other calls).
 
         Parameters
         ----------
-        grid, robot, params
+        grid, robot, params, sensor
             As for :meth:`analyze`; fixed for the map's life. Default 20 m x 20 m at 0.1 m, 16 yaw bins.
         frame_id : str, optional
             The world frame of the poses sent to this map (default ``"world"``).
@@ -255,14 +255,15 @@ class Client:
         TooManyMapsError
             The server holds its maximum number of maps.
         """
-        body = {k: codec.plain(v) for k, v in {"grid": grid, "robot": robot, "params": params,
+        body = {k: codec.plain(v) for k, v in {"grid": grid, "robot": robot, "params": params, "sensor": sensor,
                                               "frame_id": frame_id}.items() if v is not None}
         headers = {"X-SRE-Map-Id": map_id} if map_id is not None else None
         return MapResult.from_answer(self._post("maps", body, headers))
 
     def add_scan(self, map_id: str, points: ArrayLike | None = None, *, stamp: Any,
                  cloud: Mapping[str, Any] | None = None, pose: Any = None, sensor_to_base: Any = None,
-                 direction: float | None = None, layers: list[str] | None = None, dtype: str = "<f8") -> MapResult:
+                 direction: float | None = None, layers: list[str] | None = None, sensor: str | None = None,
+                 dtype: str = "<f8") -> MapResult:
         """``POST /v1/maps/{id}/scans``: fuse one scan; a return means the scan is in the map.
 
         Parameters
@@ -270,6 +271,8 @@ class Client:
         map_id : str
         points, cloud, pose, sensor_to_base, direction, dtype
             As for :meth:`analyze` (``pose`` in the map's world frame).
+        sensor : str, optional
+            This scan's sensor model; default the map's.
         stamp : float or {sec, nanosec}
             Acquisition time [s]; scans must come in stamp order.
         layers : list of str, optional
@@ -283,7 +286,8 @@ class Client:
             No such map (or another token's).
         """
         optional = {"pose": _pose(pose), "sensor_to_base": _pose(sensor_to_base),
-                    "direction": None if direction is None else float(direction), "layers": layers, "stamp": stamp}
+                    "direction": None if direction is None else float(direction), "layers": layers, "stamp": stamp,
+                    "sensor": sensor}
         return MapResult.from_answer(self._post(f"maps/{map_id}/scans", self._scan_body(points, cloud, dtype,
                                                                                          optional)))
 

@@ -10,11 +10,12 @@ Create (``POST /v1/maps``)::
     grid      {size: [x, y] [m], resolution [m], yaw_bins, ...}; default 20 m x 20 m at 0.1 m, 16 bins
     robot     modes, as for /v1/analyze; default the humanoid (walk, crawl)
     params    analysis and fusion parameters by name (GET /v1/info lists them)
+    sensor    the scans' sensor model (sre.sensors), as for /v1/analyze; default estimated per scan
     frame_id  the world frame of every pose sent to this map; default "world"
 
 Add a scan (``POST /v1/maps/{id}/scans``)::
 
-    points | cloud, pose, sensor_to_base, direction   as for /v1/analyze
+    points | cloud, pose, sensor_to_base, direction, sensor   as for /v1/analyze
     stamp     required: seconds, or {sec, nanosec}; scans must come in stamp order
     layers    the map layers to return with the summary; default none
     frame_id  if given, must be the map's
@@ -40,9 +41,13 @@ from typing import Any, Mapping
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
 
+from sre.errors import InvalidParameterError
+from sre.sensors import get_sensor
+
 from .codec import encode_array, plain
 from .errors import InvalidRequestError
-from .schema import AnalyzeRequest, Grid, GridMeta, ModeSummary, Params, Robot, ScanRequest, Stamp, _first_error
+from .schema import (AnalyzeRequest, Grid, GridMeta, ModeSummary, Params, Robot, ScanRequest, SensorName, Stamp,
+                     _first_error)
 from .schema import parse_request
 
 __all__ = ["MapCreateRequest", "MapScanRequest", "MapAnswer", "MapCreate", "MapScan", "parse_create_request",
@@ -52,7 +57,7 @@ __all__ = ["MapCreateRequest", "MapScanRequest", "MapAnswer", "MapCreate", "MapS
 MAP_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
 """Map ids: 1-64 letters, digits, ``_`` or ``-`` (safe in a URL path and a file name)."""
 
-MAP_SCAN_FIELDS = ("points", "cloud", "pose", "sensor_to_base", "direction", "layers", "frame_id")
+MAP_SCAN_FIELDS = ("points", "cloud", "pose", "sensor_to_base", "direction", "layers", "frame_id", "sensor")
 """The fields of a map scan taken as they are from :class:`~api.schema.AnalyzeRequest` (plus ``stamp``)."""
 
 _SET_AT_CREATION = ("grid", "robot", "params")
@@ -67,6 +72,8 @@ class MapCreateRequest(BaseModel):
     grid: Grid | None = Field(None, description="Layer grid of the map; default 20 m x 20 m at 0.1 m, 16 yaw bins.")
     robot: Robot | None = None
     params: Params | None = None
+    sensor: SensorName | None = Field(None, description="The sensor model of the map's scans (as for /v1/analyze); "
+                                      "a scan may name another.")
     frame_id: str | None = Field(None, min_length=1, description="World frame of the poses; default 'world'.")
 
 
@@ -117,6 +124,7 @@ class MapCreate:
     grid: Mapping[str, Any] | None
     robot: Any
     params: Mapping[str, Any] | None
+    sensor: str | None
     frame_id: str
 
 
@@ -177,7 +185,13 @@ def _check_map(obj: Any, model: type[BaseModel]) -> None:
 def parse_create_request(obj: Any) -> MapCreate:
     """Validate a decoded ``POST /v1/maps`` body (the grid, robot and params values are checked by sre)."""
     _check_map(obj, MapCreateRequest)
-    return MapCreate(grid=obj.get("grid"), robot=obj.get("robot"), params=obj.get("params"),
+    sensor = obj.get("sensor")
+    if sensor is not None:
+        try:
+            sensor = get_sensor(sensor).name
+        except InvalidParameterError as exc:
+            raise InvalidRequestError(str(exc), field="sensor") from exc
+    return MapCreate(grid=obj.get("grid"), robot=obj.get("robot"), params=obj.get("params"), sensor=sensor,
                      frame_id=obj.get("frame_id") or "world")
 
 

@@ -75,7 +75,7 @@ def _layers_query(value: str | None) -> tuple[str, ...] | None:
                         409: _error("The server holds SRE_MAX_MAPS maps, or SRE_MAX_MAP_BYTES (`too_many_maps`), "
                                     "or the id asked for exists (`map_exists`).")})
 async def create_map(request: Request, settings: SettingsDep, caller: CallerDep) -> Response:
-    """A new, empty map: ``{grid, robot, params, frame_id}`` (all optional). Answers 201 with its ``id``
+    """A new, empty map: ``{grid, robot, params, sensor, frame_id}`` (all optional). Answers 201 with its ``id``
     (and ``Location``); the id is the ``X-SRE-Map-Id`` header's when given (1-64 of ``A-Za-z0-9_-``)."""
     store = get_store(request)
     check_declared_length(request, CREATE_BODY_LIMIT_BYTES)
@@ -87,7 +87,7 @@ async def create_map(request: Request, settings: SettingsDep, caller: CallerDep)
         map_id = uuid.uuid4().hex
     elif not maps.valid_map_id(map_id):
         raise InvalidRequestError(f"`{MAP_ID_HEADER}` must match {maps.MAP_ID_PATTERN}", field=MAP_ID_HEADER.lower())
-    m = TerrainMap.from_spec(req.grid, req.robot, req.params, frame=req.frame_id)
+    m = TerrainMap.from_spec(req.grid, req.robot, req.params, sensor=req.sensor, frame=req.frame_id)
     rec = await store.create(map_id, caller, m)
     request.app.state.metrics.maps.set(len(store))
     return await _encoded(request, lambda binary: map_answer(rec.id, m, [], binary), 201,

@@ -22,6 +22,7 @@ from ..layers import GridSpec, grid_metadata, layer_names
 from ..params import Params
 from ..pipeline import Analysis, analyze
 from ..robot import RobotProfile
+from ..sensors import get_sensor
 from .._visibility import cone_counts
 from ._rays import rays_below
 from .fusion import MapState, Observation, derived_layers, fuse, observation_variance
@@ -73,6 +74,10 @@ class TerrainMap:
         Analysis parameters, the §9 fusion parameters included (``range_noise``,
         ``angular_noise_deg``, ``height_process_noise``, ``change_gate``, ``ray_clear_margin``,
         ``ray_end_margin``).
+    sensor : str, optional
+        The sensor model of the scans (``sre.sensors.SENSOR_NAMES``): their mesh rule and the
+        noise figures of the height variance, unless ``params`` sets them; default estimated
+        from each scan's returns (the noise figures are then ``params``').
     frame : str
         Name of the world frame the poses are in (``grid["frame"]``).
     **grid_options
@@ -113,10 +118,10 @@ class TerrainMap:
 
     def __init__(self, size: tuple[float, float] | float = (20.0, 20.0), resolution: float = 0.1, yaw_bins: int = 16,
                  robot: RobotProfile | Mapping[str, Any] | list[Any] | None = None,
-                 params: Params | Mapping[str, Any] | None = None, *, frame: str = "world",
-                 **grid_options: Any) -> None:
+                 params: Params | Mapping[str, Any] | None = None, *, sensor: str | None = None,
+                 frame: str = "world", **grid_options: Any) -> None:
         spec = GridSpec.from_mapping({"size": size, "resolution": resolution, "yaw_bins": yaw_bins, **grid_options})
-        self._init(spec, RobotProfile.from_any(robot), Params.from_mapping(params), frame)
+        self._init(spec, RobotProfile.from_any(robot), Params.from_mapping(params), frame, sensor)
         self.grid = grid_metadata(self.spec, (0.0, 0.0), self.frame)
         self._state = MapState.unknown(self.spec.shape)
         self.stamp: float | None = None
@@ -125,19 +130,21 @@ class TerrainMap:
         self.timings_ms: dict[str, float] = {}
         self._layers: dict[str, NDArray[Any]] | None = None
 
-    def _init(self, spec: GridSpec, robot: RobotProfile, params: Params, frame: str) -> None:
+    def _init(self, spec: GridSpec, robot: RobotProfile, params: Params, frame: str, sensor: str | None) -> None:
         if not isinstance(frame, str) or not frame:
             raise InvalidInputError(f"`frame` must be a non-empty string, got {frame!r}", field="frame")
         self.spec, self.robot, self.params, self.frame = spec, robot, params, frame
+        self.sensor = None if sensor is None else get_sensor(sensor).name
 
     @classmethod
     def from_spec(cls, grid: GridSpec | Mapping[str, Any] | None = None,
                   robot: RobotProfile | Mapping[str, Any] | list[Any] | None = None,
-                  params: Params | Mapping[str, Any] | None = None, *, frame: str = "world") -> "TerrainMap":
+                  params: Params | Mapping[str, Any] | None = None, *, sensor: str | None = None,
+                  frame: str = "world") -> "TerrainMap":
         """A map over ``grid`` as :func:`sre.analyze` takes it (``{"size", "resolution", "yaw_bins", ...}``;
         None = 20 m x 20 m at 0.1 m, 16 yaw bins)."""
         spec = GridSpec.from_mapping({"size": [20.0, 20.0]} if grid is None else grid)
-        return cls(size=(spec.size_x, spec.size_y), robot=robot, params=params, frame=frame,
+        return cls(size=(spec.size_x, spec.size_y), robot=robot, params=params, sensor=sensor, frame=frame,
                    **{k: v for k, v in spec.to_dict().items() if k not in ("size_x", "size_y")})
 
     # ------------------------------------------------------------------ reading
@@ -152,14 +159,14 @@ class TerrainMap:
         return sum(a.nbytes for a in self._state.arrays().values()) + sum(a.nbytes for a in self.layers.values())
 
     def summary(self) -> dict[str, Any]:
-        """Plain-Python facts about the map: stamp, scans, grid, known cells."""
-        return {"stamp": self.stamp, "stamp_origin": self.stamp_origin, "scans": self.scans,
+        """Plain-Python facts about the map: stamp, scans, grid, known cells, sensor."""
+        return {"stamp": self.stamp, "stamp_origin": self.stamp_origin, "scans": self.scans, "sensor": self.sensor,
                 "grid": dict(self.grid), "known_cells": int(self.layers["known"].sum()),
                 "cells": int(np.prod(self.spec.shape))}
 
     # ------------------------------------------------------------------ updating
     def update(self, points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, stamp: float,
-               direction: float | None = None, sensor_fov: Any = None) -> Analysis:
+               direction: float | None = None, sensor_fov: Any = None, sensor: str | None = None) -> Analysis:
         """Fuse one scan into the map and return that scan's :class:`sre.Analysis`.
 
         Parameters
@@ -167,6 +174,9 @@ class TerrainMap:
         points, pose, sensor_to_base, direction, sensor_fov
             As :func:`sre.analyze` takes them (points in the sensor frame, ``pose`` = T_world_base
             in the map's world frame).
+        sensor : str, optional
+            This scan's sensor model (a robot with two sensors feeding one map); default the
+            map's ``sensor``. It sets the scan's mesh rule and noise model (:mod:`sre.sensors`).
         stamp : float
             Acquisition time of the scan [s]. Scans must come in stamp order (equal stamps are
             allowed: two sensors of one instant).
@@ -189,7 +199,8 @@ class TerrainMap:
                                  "be applied in stamp order", field="stamp")
         t0 = time.perf_counter()
         a = analyze(points, pose=pose, sensor_to_base=sensor_to_base, direction=direction, robot=self.robot,
-                    params=self.params, grid=self.spec, sensor_fov=sensor_fov)
+                    params=self.params, grid=self.spec, sensor_fov=sensor_fov,
+                    sensor=self.sensor if sensor is None else sensor)
         assert a.grid is not None
         t1 = time.perf_counter()
         state = self._moved_to(a.grid["origin"])
@@ -215,7 +226,7 @@ class TerrainMap:
         return self._state if di == 0 and dj == 0 else self._state.shifted(di, dj)
 
     def _observation(self, a: Analysis, state: MapState) -> Observation:
-        p = self.params
+        p = a.params                      # the scan's own: a named sensor's noise figures included
         lay, terms = a.layers, a.layer_terms
         known = lay["known"].astype(bool)
         elev = np.where(known, lay["elevation"].astype(np.float64), np.nan)
@@ -249,8 +260,8 @@ class TerrainMap:
         pts[:, :, 0] = xc[:, None] + offsets[None, :, 0]
         pts[:, :, 1] = yc[:, None] + offsets[None, :, 1]
         pts[:, :, 2] = state.overhead_z[ii, jj][:, None]
-        n, _, far, _ = cone_counts(a.cloud_world, a.sensor_origin, pts.reshape(-1, 3), self.params.visibility_cone_deg,
-                                   self.params.visibility_tolerance)
+        n, _, far, _ = cone_counts(a.cloud_world, a.sensor_origin, pts.reshape(-1, 3), a.params.visibility_cone_deg,
+                                   a.params.visibility_tolerance)
         past = ((n > 0) & (far > 0.5 * n)).reshape(ii.size, len(offsets)).all(axis=1)
         out[ii[past], jj[past]] = True
         return out
@@ -275,7 +286,8 @@ class TerrainMap:
         stores maps and moves them between processes this way.
         """
         meta = {"version": STATE_VERSION, "grid_spec": self.spec.to_dict(), "robot": self.robot.to_dict(),
-                "params": self.params.to_dict(), "frame": self.frame, "origin": list(self.grid["origin"]),
+                "params": self.params.to_dict(), "sensor": self.sensor, "frame": self.frame,
+                "origin": list(self.grid["origin"]),
                 "stamp": self.stamp, "stamp_origin": self.stamp_origin, "scans": self.scans}
         return {"meta": meta, "arrays": {n: a.copy() for n, a in self._state.arrays().items()}}
 
@@ -295,7 +307,7 @@ class TerrainMap:
                                         field="state.version")
             m = cls.__new__(cls)
             m._init(GridSpec.from_mapping(meta["grid_spec"]), RobotProfile.from_any(meta["robot"]),
-                    Params.from_mapping(meta["params"]), meta["frame"])
+                    Params.from_mapping(meta["params"]), meta["frame"], meta.get("sensor"))
             m._state = MapState.from_arrays(arrays)
             origin = [float(v) for v in meta["origin"]]
             m.stamp = None if meta["stamp"] is None else float(meta["stamp"])

@@ -72,6 +72,21 @@ def test_a_map_through_the_service_equals_the_library(map_server, course):
     assert list(some.layers) == ["elevation", "last_seen"]
 
 
+def test_a_map_with_a_named_sensor_equals_the_library(map_server, course):
+    lib = TerrainMap.from_spec(GRID, sensor="hdl32")
+    points, u = next(course.updates())
+    lib.update(points, **u)
+    with Client(map_server.url, timeout=60.0) as c:
+        m = c.create_map(grid=GRID, sensor="HDL32")                # names are normalised: hdl32
+        c.add_scan(m.id, points, pose=u["pose"], sensor_to_base=u["sensor_to_base"], stamp=u["stamp"])
+        got = c.get_map(m.id, layers=["elevation", "cost"])
+        with pytest.raises(InvalidRequestError) as bad:
+            c.create_map(sensor="lidar")
+        c.delete_map(m.id)
+    assert bad.value.field == "sensor"
+    assert all(got.layers[n].tobytes() == lib.layers[n].tobytes() for n in got.layers)
+
+
 def test_json_and_msgpack_answers_agree(map_server, course):
     points, u = next(course.updates())
     with Client(map_server.url, media_type=codec.JSON) as cj, Client(map_server.url) as cm:

@@ -304,6 +304,25 @@ def test_state_round_trip_and_pickle(short_course):
         TerrainMap.from_state({"meta": {}})
 
 
+def test_a_named_sensor_sets_the_scans_noise_model(short_course):
+    from sre.sensors import get_sensor, params_for
+
+    m = _map(sensor="OS1-128")
+    assert m.sensor == "os1_128"
+    points, kw = next(short_course.updates())
+    a = m.update(points, **kw)
+    expect = params_for(get_sensor("os1_128"), None)
+    assert a.params.range_noise == expect.range_noise and a.sensor.name == "os1_128"
+    known = m.layers["known"] == 1
+    v = observation_variance(m.grid, m.state.elevation, a.sensor_origin, expect)
+    assert np.allclose(m.state.variance[known], v[known], rtol=1e-12)
+    assert TerrainMap.from_state(m.to_state()).sensor == "os1_128" and m.summary()["sensor"] == "os1_128"
+    b = _map(sensor="os1_128").update(points, **kw, sensor="hdl32")     # one scan of another sensor
+    assert b.sensor.name == "hdl32"
+    with pytest.raises(sre.InvalidParameterError, match="unknown sensor"):
+        _map(sensor="lidar")
+
+
 def test_bad_construction_is_refused():
     with pytest.raises(sre.InvalidParameterError, match="grid.resolution"):
         TerrainMap(resolution=0.0)
