@@ -48,7 +48,7 @@ from .codec import encode_array, plain
 from .errors import InvalidRequestError
 from .schema import (AnalyzeRequest, Grid, GridMeta, ModeSummary, Params, Robot, ScanRequest, SensorName, Stamp,
                      _first_error)
-from .schema import parse_request
+from .schema import integral_settings, parse_request
 
 __all__ = ["MapCreateRequest", "MapScanRequest", "MapAnswer", "MapCreate", "MapScan", "parse_create_request",
            "parse_scan_request", "build_map_answer", "stamp_seconds", "valid_map_id", "MAP_ID_PATTERN",
@@ -191,7 +191,8 @@ def parse_create_request(obj: Any) -> MapCreate:
             sensor = get_sensor(sensor).name
         except InvalidParameterError as exc:
             raise InvalidRequestError(str(exc), field="sensor") from exc
-    return MapCreate(grid=obj.get("grid"), robot=obj.get("robot"), params=obj.get("params"), sensor=sensor,
+    params, grid = integral_settings(obj.get("params"), obj.get("grid"))
+    return MapCreate(grid=grid, robot=obj.get("robot"), params=params, sensor=sensor,
                      frame_id=obj.get("frame_id") or "world")
 
 

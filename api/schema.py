@@ -256,6 +256,12 @@ def _integral_keys(obj: Mapping[str, Any] | None, keys: frozenset[str]) -> Mappi
     return {k: _integral(v) if k in keys else v for k, v in obj.items()}
 
 
+def integral_settings(params: Mapping[str, Any] | None,
+                      grid: Mapping[str, Any] | None) -> tuple[Mapping[str, Any] | None, Mapping[str, Any] | None]:
+    """`params` and `grid` with integral floats of their integer-typed keys (3.0) as ints, as JSON Schema allows."""
+    return _integral_keys(params, _PARAMS_INTS), _integral_keys(grid, _GRID_INTS)
+
+
 Params = Annotated[dict[str, Any], WithJsonSchema(_PARAMS_SCHEMA)]
 Grid = Annotated[dict[str, Any], WithJsonSchema(_GRID_SCHEMA)]
 SensorName = Annotated[str, WithJsonSchema(
@@ -451,9 +457,9 @@ def parse_request(obj: Any, *, max_points: int) -> ScanRequest:
         except InvalidParameterError as exc:
             raise InvalidRequestError(str(exc), field="sensor") from exc
     direction = None if req.direction is None else float(req.direction)
+    params, grid = integral_settings(req.params, req.grid)
     return ScanRequest(points=points, pose=req.pose, sensor_to_base=req.sensor_to_base, direction=direction,
-                       robot=req.robot, params=_integral_keys(req.params, _PARAMS_INTS),
-                       grid=_integral_keys(req.grid, _GRID_INTS),
+                       robot=req.robot, params=params, grid=grid,
                        layers=None if req.layers is None else tuple(req.layers), stamp=req.stamp,
                        frame_id=req.frame_id, sensor=sensor)
 

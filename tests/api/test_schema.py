@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from api import codec, schema
+from api import codec, maps, schema
 from api.errors import InvalidRequestError, PayloadTooLargeError
 from api.pointcloud2 import to_pointcloud2
 
@@ -110,6 +110,8 @@ def test_integral_floats_are_integers_as_in_json_schema():
     req = schema.parse_request({"points": {"dtype": "<f4", "shape": [4.0, 3.0], "data": bytes(48)},
                                 "grid": {"yaw_bins": 8.0}, "params": {"threads": 1.0}}, max_points=10)
     assert req.points.shape == (4, 3) and req.grid["yaw_bins"] == 8 and type(req.params["threads"]) is int
+    create = maps.parse_create_request({"grid": {"yaw_bins": 8.0}, "params": {"threads": 48.0}})
+    assert type(create.grid["yaw_bins"]) is int and type(create.params["threads"]) is int   # fuzz found: a 422
 
 
 def test_the_published_schema_states_the_servers_simple_rules():
