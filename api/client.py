@@ -97,6 +97,12 @@ def _map_exceptions() -> Iterator[None]:
         raise TransportError(f"request failed: {type(exc).__name__}: {exc}") from exc
 
 
+def _route(map_id: str) -> dict[str, str]:
+    """The header every request of a map carries, so a balancer can hash on it without parsing the path
+    (ingress-nginx: ``upstream-hash-by: "$http_x_sre_map_id"``; the server reads it only on create)."""
+    return {"X-SRE-Map-Id": map_id}
+
+
 def _pose(value: Any) -> Any:
     if value is None:
         return None
@@ -163,9 +169,10 @@ class Client:
                                           status=response.status_code)
         return body
 
-    def _get(self, path: str, params: Mapping[str, str] | None = None) -> Any:
+    def _get(self, path: str, params: Mapping[str, str] | None = None,
+             headers: Mapping[str, str] | None = None) -> Any:
         with _map_exceptions():
-            response = self._http.get(f"/{API_VERSION}/{path}", params=params)
+            response = self._http.get(f"/{API_VERSION}/{path}", params=params, headers=headers)
         return self._answer(response)
 
     def _post(self, path: str, body: Mapping[str, Any], headers: Mapping[str, str] | None = None) -> Any:
@@ -288,13 +295,18 @@ class Client:
         optional = {"pose": _pose(pose), "sensor_to_base": _pose(sensor_to_base),
                     "direction": None if direction is None else float(direction), "layers": layers, "stamp": stamp,
                     "sensor": sensor}
-        return MapResult.from_answer(self._post(f"maps/{map_id}/scans", self._scan_body(points, cloud, dtype,
-                                                                                         optional)))
+        return MapResult.from_answer(self._post(f"maps/{map_id}/scans", self._scan_body(points, cloud, dtype, optional),
+                                                _route(map_id)))
+
+    def list_maps(self) -> list[dict[str, Any]]:
+        """``GET /v1/maps``: ``[{id, frame_id, stamp, scans}]`` of this caller's maps on this server
+        (behind a balancer that routes by map id: on the replica this request reached)."""
+        return list(self._get("maps")["maps"])
 
     def get_map(self, map_id: str, *, layers: list[str] | None = None) -> MapResult:
         """``GET /v1/maps/{id}``: the map with `layers` (default all)."""
         params = None if layers is None else {"layers": ",".join(layers)}
-        return MapResult.from_answer(self._get(f"maps/{map_id}", params))
+        return MapResult.from_answer(self._get(f"maps/{map_id}", params, _route(map_id)))
 
     def put_overlay(self, map_id: str, *, pose: tuple[float, float, float] | None = None,
                     plan: Any = None, stamp: Any = None) -> dict[str, Any]:
@@ -330,17 +342,17 @@ class Client:
         payload = codec.dumps(body, self.media_type)
         with _map_exceptions():
             response = self._http.put(f"/{API_VERSION}/maps/{map_id}/overlay", content=payload,
-                                      headers={"Content-Type": self.media_type})
+                                      headers={"Content-Type": self.media_type, **_route(map_id)})
         return self._answer(response)
 
     def get_overlay(self, map_id: str) -> dict[str, Any]:
         """``GET /v1/maps/{id}/overlay``: ``{id, revision, pose, plan, stamp}``."""
-        return self._get(f"maps/{map_id}/overlay")
+        return self._get(f"maps/{map_id}/overlay", None, _route(map_id))
 
     def delete_map(self, map_id: str) -> None:
         """``DELETE /v1/maps/{id}``."""
         with _map_exceptions():
-            response = self._http.delete(f"/{API_VERSION}/maps/{map_id}")
+            response = self._http.delete(f"/{API_VERSION}/maps/{map_id}", headers=_route(map_id))
         if response.status_code != 204:
             self._answer(response)
             raise UnexpectedResponseError(f"HTTP {response.status_code} deleting a map", status=response.status_code)

@@ -25,22 +25,14 @@ ARG BASE_IMAGE=python:3.11-slim
 # the venv's interpreter path is the same in the build and the final image).
 FROM ${BASE_IMAGE} AS base
 ARG PYTHON=python3
-# open3d's libOpen3D.so links libGL.so.1, libEGL.so.1 (glvnd) and libX11, libusb, libudev; numba
-# and open3d use libgomp. Debian's libgl1/libegl1 packages would pull Mesa and LLVM (~200 MB)
-# that a headless service never loads: only glvnd's dispatch libraries are taken from them
-# (libglvnd0 itself is installed; libgl1, libglx0, libegl1 are unpacked, libraries and
-# copyright files only). GL calls would fail for want of a vendor library; SRE makes none.
+# The wheels bundle their libraries; numba's OpenMP threading layer loads libgomp when present.
+# open3d (and the GL, X11 and libusb libraries its wheel links) is not in the image: only
+# sre.scenes and the benchmark's peer use it (the `scenes` extra), never serving.
 RUN set -eux; \
-    pkgs="libgomp1 libusb-1.0-0 libx11-6 libglvnd0 tini"; \
+    pkgs="libgomp1 tini"; \
     if ! command -v "$PYTHON" >/dev/null 2>&1; then pkgs="$pkgs python3"; fi; \
     apt-get update; \
     DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends $pkgs; \
-    mkdir -p /tmp/glvnd; cd /tmp/glvnd; \
-    apt-get download libgl1 libglx0 libegl1; \
-    for deb in ./*.deb; do dpkg-deb -x "$deb" root; done; \
-    cp -a root/usr/lib/. /usr/lib/; \
-    cp -an root/usr/share/doc/. /usr/share/doc/; \
-    cd /; rm -rf /tmp/glvnd; ldconfig; \
     apt-get clean; rm -rf /var/lib/apt/lists/* /var/cache/apt/* /var/log/apt /var/log/dpkg.log; \
     "$PYTHON" -c 'import sys; assert sys.version_info >= (3, 11), sys.version; print(sys.executable, sys.version)'
 
@@ -68,10 +60,12 @@ ENV PIP_CERT=/etc/ssl/certs/ca-certificates.crt \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 RUN "$PYTHON" -m venv /opt/sre/venv
 WORKDIR /src
-# Dependencies first (read from pyproject.toml), so a source change does not re-download them.
+# Dependencies first (read from pyproject.toml: the core and the `viewer` extra, i.e. /docs with
+# its assets offline), so a source change does not re-download them.
 COPY pyproject.toml README.md ./
 RUN set -eux; \
-    /opt/sre/venv/bin/python -c 'import tomllib; print("\n".join(tomllib.load(open("pyproject.toml", "rb"))["project"]["dependencies"]))' > /tmp/requirements.txt; \
+    /opt/sre/venv/bin/python -c 'import tomllib; p = tomllib.load(open("pyproject.toml", "rb"))["project"]; \
+print("\n".join(p["dependencies"] + p["optional-dependencies"]["viewer"]))' > /tmp/requirements.txt; \
     cat /tmp/requirements.txt; \
     /opt/sre/venv/bin/python -m pip install -r /tmp/requirements.txt
 COPY sre ./sre
@@ -102,14 +96,12 @@ ENV PATH=/opt/sre/venv/bin:$PATH \
     SRE_PORT=8000
 USER ${SRE_UID}:${SRE_UID}
 WORKDIR /home/sre
-# numba compiles on first use and caches to NUMBA_CACHE_DIR: compile here, as the runtime user,
-# so that a worker's start (and its warm-up before /v1/ready) loads machine code instead of
+# numba compiles on first use and caches to NUMBA_CACHE_DIR: compile every kernel here, as the
+# runtime user (scripts/precompile.py: analysis, sensors, map update, A*, replanner), so that a
+# worker's start, its warm-up before /v1/ready and a first map scan load machine code instead of
 # compiling it. A CPU other than the build machine's recompiles once into the same (writable) folder.
-RUN python -c 'import time; t = time.perf_counter(); \
-from service.work import warm_up; print("warm-up", warm_up()["recommended_mode"]); \
-import sre; from api.example_scan import example_points; \
-a = sre.analyze(example_points(), sensor_to_base={"position": [0, 0, 1.7], "rpy": [0, 0, 0]}); \
-print("example scan", a.recommended_mode, "in %.1f s (numba compile included)" % (time.perf_counter() - t))' \
+COPY scripts/precompile.py /opt/sre/precompile.py
+RUN python /opt/sre/precompile.py \
  && du -sh "$NUMBA_CACHE_DIR"
 EXPOSE 8000
 STOPSIGNAL SIGTERM

@@ -8,6 +8,8 @@ loop is bounded in count and in time.
     python probe.py bad     --url http://127.0.0.1:8000   # malformed requests -> 4xx with error codes
     python probe.py load    --url http://127.0.0.1:8080 --requests 40 --concurrency 4 --max-seconds 90
     python probe.py flood   --url http://127.0.0.1:8000 --requests 16 --concurrency 4   # 200 / 413 / 429 only
+    python probe.py maps    --url http://127.0.0.1:8082 --replica http://127.0.0.1:8001 --replica http://127.0.0.1:8002
+                            # maps through a balancer that hashes on the map id: each stays on one replica
 
 Each command prints one JSON line and exits 0 when its checks hold, 1 otherwise.
 """
@@ -235,10 +237,96 @@ def cmd_flood(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+def _held(replicas: list[Any]) -> list[set[str]]:
+    """The map ids each replica holds (``GET /v1/maps`` straight to it)."""
+    return [{m["id"] for m in r.list_maps()} for r in replicas]
+
+
+def cmd_maps(args: argparse.Namespace) -> dict[str, Any]:
+    """Terrain maps through a load balancer that routes on the map id (docker/nginx-lb.conf, port LB_MAPS).
+
+    Creates maps through the balancer until every replica holds one (the balancer picks each id, so
+    it knows where the map lives), fuses scans into one map per replica through the balancer, and
+    checks that every request of a map reached the replica holding it: the scans all count, the map
+    reads back, and the other replicas answer 404 for it. Then the same for an id the client chose
+    (``X-SRE-Map-Id``), and everything is deleted through the balancer.
+    """
+    from api.client import Client
+    from api.errors import APIError
+
+    lb = Client(args.url, timeout=args.timeout)
+    replicas = [Client(u, timeout=args.timeout) for u in args.replica]
+    problems: list[str] = []
+    created: list[str] = []
+    home: dict[str, int] = {}                       # map id -> index of the replica holding it
+    if any(_held(replicas)):
+        return {"created": 0, "home": {}, "scans_per_map": 0, "problems": ["the replicas hold maps already"]}
+    try:
+        _drive_maps(args, lb, replicas, problems, created, home)
+    except APIError as exc:                         # e.g. a request of a map that reached the wrong replica
+        problems.append(f"{type(exc).__name__}: {exc}")
+    for mid in created:
+        try:
+            lb.delete_map(mid)
+        except APIError as exc:
+            problems.append(f"deleting {mid} through the balancer: {type(exc).__name__}: {exc}")
+    left = _held(replicas)
+    if any(left):
+        problems.append(f"maps left after deleting all through the balancer: {left}")
+    return {"created": len(created), "home": {mid: home.get(mid, -1) + 1 for mid in created},
+            "scans_per_map": args.scans, "problems": problems}
+
+
+def _drive_maps(args: argparse.Namespace, lb: Any, replicas: list[Any], problems: list[str], created: list[str],
+                home: dict[str, int]) -> None:
+    from api.errors import MapNotFoundError
+
+    for _ in range(args.max_maps):
+        if len(set(home.values())) == len(replicas):
+            break
+        mid = lb.create_map(frame_id="map", grid={"size": [8.0, 8.0], "resolution": 0.1}).id
+        created.append(mid)
+        where = [i for i, ids in enumerate(_held(replicas)) if mid in ids]
+        if len(where) != 1:
+            problems.append(f"map {mid} is on replicas {where}, not exactly one")
+            continue
+        home[mid] = where[0]
+    if len(set(home.values())) < len(replicas):
+        problems.append(f"{len(created)} maps created through the balancer, replicas holding one: {sorted(set(home.values()))}")
+    picked = {i: mid for mid, i in home.items()}    # one map per replica
+    fixed = "probe-chosen-id"
+    lb.create_map(frame_id="map", grid={"size": [8.0, 8.0], "resolution": 0.1}, map_id=fixed)
+    created.append(fixed)
+    where = [i for i, ids in enumerate(_held(replicas)) if fixed in ids]
+    if len(where) == 1:
+        picked[-1] = fixed
+        home[fixed] = where[0]
+    else:
+        problems.append(f"the client-chosen id is on replicas {where}")
+    points = example_points()
+    for mid in picked.values():                     # scans through the balancer, the robot driving forward
+        for k in range(args.scans):
+            pose = {"position": [0.3 * k, 0.0, 0.0], "rpy": [0.0, 0.0, 0.0]}
+            r = lb.add_scan(mid, points, pose=pose, sensor_to_base=SENSOR_TO_BASE, stamp=float(k + 1))
+            if r.scans != k + 1:
+                problems.append(f"map {mid}: scan {k + 1} answered scans={r.scans}")
+        got = lb.get_map(mid, layers=["cost"])
+        if got.scans != args.scans or got.known_cells == 0 or got.layers["cost"].shape != (80, 80):
+            problems.append(f"map {mid} read back: scans {got.scans}, known {got.known_cells}")
+        for i, rep in enumerate(replicas):
+            if i == home[mid]:
+                continue
+            try:
+                rep.get_map(mid, layers=["cost"])
+                problems.append(f"replica {i + 1} answers for map {mid}, which lives on replica {home[mid] + 1}")
+            except MapNotFoundError:
+                pass
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="probe.py", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
-    for name in ("analyze", "bad", "load", "flood"):
+    for name in ("analyze", "bad", "load", "flood", "maps"):
         s = sub.add_parser(name)
         s.add_argument("--url", required=True, type=loopback_url)
         s.add_argument("--timeout", type=float, default=60.0, help="per request [s]")
@@ -253,8 +341,14 @@ def main(argv: list[str] | None = None) -> int:
             s.add_argument("--points-max", type=int, default=2_000_000)
             s.add_argument("--points-fit", type=int, default=150_000)
             s.add_argument("--max-seconds", type=float, default=180.0, help="stop sending after this long")
+        if name == "maps":
+            s.add_argument("--replica", action="append", required=True, type=loopback_url,
+                           help="a replica's own URL (repeat for each)")
+            s.add_argument("--scans", type=int, default=3, help="scans per map")
+            s.add_argument("--max-maps", type=int, default=16, help="creates before giving up on a replica")
     args = p.parse_args(argv)
-    out = {"analyze": cmd_analyze, "bad": cmd_bad, "load": cmd_load, "flood": cmd_flood}[args.cmd](args)
+    out = {"analyze": cmd_analyze, "bad": cmd_bad, "load": cmd_load, "flood": cmd_flood,
+           "maps": cmd_maps}[args.cmd](args)
     print(json.dumps(out, sort_keys=True))
     return 1 if out["problems"] else 0
 

@@ -515,6 +515,11 @@ def _demo_sensor(fast: bool) -> Any:
 def _cmd_demo(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
     from . import scenes
 
+    try:
+        import open3d  # noqa: F401 - the scene's ray caster
+    except ImportError:
+        raise _UsageError("sre demo scans a synthetic scene with open3d's ray caster, which the default "
+                          "install leaves out: pip install 'sre[scenes]'") from None
     if args.seed < 0:
         raise _UsageError(f"argument --seed: must be >= 0, got {args.seed}")
     _params_from(args.param)

@@ -786,8 +786,12 @@ class Scene:
 
     def _cast(self, origin: np.ndarray, dirs_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cast rays; return t (float64, inf on a miss) and the hit face (int64, -1 on a miss)."""
-        import open3d as o3d
-        import open3d.core as o3c
+        try:
+            import open3d as o3d
+            import open3d.core as o3c
+        except ImportError as exc:
+            raise ModuleNotFoundError("sre.scenes casts rays with open3d, which the default install leaves out: "
+                                      "pip install 'sre[scenes]'", name="open3d") from exc
 
         rc = self._raycaster
         if rc is None:

@@ -114,3 +114,27 @@ def test_connection_refused_on_a_closed_port_is_a_transport_error():
 def test_bad_media_type_is_refused():
     with pytest.raises(ValueError, match="media_type"):
         Client(media_type="text/csv")
+
+
+def test_every_request_of_a_map_names_it_in_a_header_a_balancer_can_hash_on():
+    seen = []
+    summary = {"version": "0.1.0", "id": "m1", "frame_id": "map", "stamp": 1.0, "stamp_origin": 1.0, "scans": 1,
+               "grid": {"frame": "map", "shape": [2, 3]}, "known_cells": 0, "layer_names": [], "layers": {}}
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        seen.append((request.method, request.url.path, request.headers.get("x-sre-map-id")))
+        if request.method == "DELETE":
+            return httpx.Response(204)
+        body = {"id": "m1", "revision": 1} if request.url.path.endswith("overlay") else summary
+        return httpx.Response(200, content=msgpack.packb(body), headers={"content-type": codec.MSGPACK})
+
+    with Client("http://sre.test", transport=httpx.MockTransport(handler)) as c:
+        c.create_map()
+        c.create_map(map_id="m1")
+        c.add_scan("m1", np.zeros((3, 3)), stamp=1.0)
+        c.get_map("m1")
+        c.put_overlay("m1", pose=(0.0, 0.0, 0.0))
+        c.get_overlay("m1")
+        c.delete_map("m1")
+    assert seen[0] == ("POST", "/v1/maps", None)                 # the server (or the balancer) picks the id
+    assert [h for _, _, h in seen[1:]] == ["m1"] * 6, seen

@@ -22,6 +22,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from .bench_cold import render as cold_render
 from .bench_map import render as map_render
 from .bench_stats import (STAGES, TARGETS, fit_exponent, fmt_ms, format_table, local_exponents, stage_stats,
                           summarize)
@@ -498,6 +499,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--no-service", action="store_true")
     ap.add_argument("--no-planner", action="store_true")
     ap.add_argument("--no-map", action="store_true", help="do not time terrain-map updates (tests.bench.bench_map)")
+    ap.add_argument("--no-cold", action="store_true", help="do not time fresh processes (tests.bench.bench_cold)")
     ap.add_argument("--out", type=Path, default=None, help="JSON path (default bench-results/bench.json)")
     ap.add_argument("--compare", type=Path, default=None, help="an earlier bench.json: compare results and times")
     a = ap.parse_args(argv)
@@ -583,6 +585,10 @@ def main(argv: list[str] | None = None) -> int:
         result["map"] = _map_updates(opts)
         text += "\n\n" + (map_render(result["map"]) if "median_ms" in result["map"] else
                            f"Terrain map update: FAILED {result['map'].get('error')}")
+    if not opts.no_cold and (not opts.only or "cold" in opts.only):
+        result["cold"] = _child_json(["tests.bench.bench_cold", "--json", "--processes", "3"], "cold start", opts)
+        text += "\n\n" + (cold_render(result["cold"]) if "first_s" in result["cold"] else
+                           f"Cold start: FAILED {result['cold'].get('error')}")
     out_path.write_text(json.dumps(result, indent=1, default=repr))
     print(text)
     return 0
@@ -590,8 +596,14 @@ def main(argv: list[str] | None = None) -> int:
 
 def _map_updates(opts: argparse.Namespace) -> dict[str, Any]:
     """Terrain-map updates (:mod:`tests.bench.bench_map`) in a fresh child process with every core."""
-    _log("terrain map updates")
-    cmd = [sys.executable, "-m", "tests.bench.bench_map", "--json", "--updates", str(max(3, 2 * opts.runs + 2))]
+    return _child_json(["tests.bench.bench_map", "--json", "--updates", str(max(3, 2 * opts.runs + 2))],
+                       "terrain map updates", opts)
+
+
+def _child_json(module_args: list[str], what: str, opts: argparse.Namespace) -> dict[str, Any]:
+    """``python -m MODULE ARGS`` in a child process with every core; its JSON, or ``{"error": ...}``."""
+    _log(what)
+    cmd = [sys.executable, "-m", *module_args]
     try:
         out = subprocess.run(cmd, cwd=repo_root(), env=_child_env("all"), capture_output=True, text=True,
                              timeout=opts.timeout_s, check=True)

@@ -183,8 +183,8 @@ def test_maps_belong_to_their_token():
                     call()
             with httpx.Client(base_url=s.url) as anon:
                 assert anon.get(f"/v1/maps/{m.id}").status_code == 401
-                listed_mine = mine._get("maps")["maps"]
-                listed_theirs = theirs._get("maps")["maps"]
+                listed_mine = mine.list_maps()
+                listed_theirs = theirs.list_maps()
             assert [x["id"] for x in listed_mine] == [m.id] and listed_theirs == []
         assert TOKEN not in s.log() and "other-token" not in s.log()
 
