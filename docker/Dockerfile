@@ -76,6 +76,10 @@ RUN set -eux; \
     /opt/sre/venv/bin/python -m pip install --no-deps . ; \
     /opt/sre/venv/bin/python -m pip check; \
     /opt/sre/venv/bin/python -m pip uninstall -y pip setuptools wheel; \
+    # the test suites of the scientific wheels (~60 MB with their bytecode); nothing imports them
+    find /opt/sre/venv/lib/python3*/site-packages/numpy /opt/sre/venv/lib/python3*/site-packages/scipy \
+         /opt/sre/venv/lib/python3*/site-packages/numba /opt/sre/venv/lib/python3*/site-packages/matplotlib \
+         -type d -name tests -prune -exec rm -rf {} +; \
     rm -rf /root/.cache
 
 # ---------------------------------------------------------------------------------------------
