@@ -3,11 +3,17 @@
 Both the virtual plane (a cell is *hidden* when most returns in the cone towards its centre
 are nearer than it) and the terrain map (overhead content is *seen through* when most
 returns in the cone towards it are farther than it) ask the same question of a scan.
+
+The counts come from one numba pass over the targets (no list of pairs is built); the numpy
+path over :func:`_pairs_within` is kept as the reference (``implementation="reference"``) and
+the two are compared in ``tests/sre/test_visibility.py``.
 """
 
 from __future__ import annotations
 
 import math
+from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,7 +22,7 @@ __all__ = ["cone_counts"]
 
 
 def cone_counts(points: NDArray[np.float64], origin: NDArray[np.float64], targets: NDArray[np.float64],
-                cone_deg: float, tolerance: float) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64],
+                cone_deg: float, tolerance: float, implementation: str = "fast") -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64],
                                                             NDArray[np.float64]]:
     """For each target, count the returns within ``cone_deg`` (half-angle) of its direction from ``origin``.
 
@@ -33,6 +39,8 @@ def cone_counts(points: NDArray[np.float64], origin: NDArray[np.float64], target
     tolerance : float
         A return is *nearer* than a target when its range is below the target's minus this,
         *farther* when above the target's plus this [m].
+    implementation : {'fast', 'reference'}
+        The numba pass, or numpy over the explicit pairs (same counts).
 
     Returns
     -------
@@ -62,6 +70,9 @@ def cone_counts(points: NDArray[np.float64], origin: NDArray[np.float64], target
     if len(r_pts) == 0 or n_t == 0:
         return in_cone, nearer, farther, u_t
     chord = 2.0 * math.sin(math.radians(cone_deg) / 2.0)
+    if implementation == "fast":
+        _counts_fast(d_pts / r_pts[:, None], r_pts, u_t, r_t, chord, tolerance, in_cone, nearer, farther)
+        return in_cone, nearer, farther, u_t
     owner, flat = _pairs_within(d_pts / r_pts[:, None], u_t, chord)
     in_cone = np.bincount(owner, minlength=n_t).astype(np.int64)
     if in_cone.sum():
@@ -69,6 +80,60 @@ def cone_counts(points: NDArray[np.float64], origin: NDArray[np.float64], target
         nearer = np.bincount(owner, weights=r_hit < r_own - tolerance, minlength=n_t).astype(np.int64)
         farther = np.bincount(owner, weights=r_hit > r_own + tolerance, minlength=n_t).astype(np.int64)
     return in_cone, nearer, farther, u_t
+
+
+def _cube_keys(u: NDArray[np.float64], chord: float, span: int) -> NDArray[np.int64]:
+    """Flat index of the cube of edge `chord` holding each unit vector (`span` cubes per axis)."""
+    cell = np.floor(u / chord).astype(np.int64) + (span // 2)
+    return (cell[:, 0] * span + cell[:, 1]) * span + cell[:, 2]
+
+
+def _counts_py(sorted_keys, u_sorted, r_sorted, key_t, u_t, r_t, chord, tolerance, span, in_cone, nearer,
+               farther):  # pragma: no cover - compiled by numba
+    c2 = chord * chord
+    for t in range(u_t.shape[0]):
+        n = 0
+        near = 0
+        far = 0
+        tx, ty, tz, rt = u_t[t, 0], u_t[t, 1], u_t[t, 2], r_t[t]
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                mid = key_t[t] + (dx * span + dy) * span        # the three cubes dz = -1, 0, 1 are consecutive keys
+                lo = np.searchsorted(sorted_keys, mid - 1)
+                hi = np.searchsorted(sorted_keys, mid + 2)
+                for k in range(lo, hi):
+                    ex = u_sorted[k, 0] - tx
+                    ey = u_sorted[k, 1] - ty
+                    ez = u_sorted[k, 2] - tz
+                    if ex * ex + ey * ey + ez * ez <= c2:
+                        n += 1
+                        if r_sorted[k] < rt - tolerance:
+                            near += 1
+                        elif r_sorted[k] > rt + tolerance:
+                            far += 1
+        in_cone[t] = n
+        nearer[t] = near
+        farther[t] = far
+
+
+@lru_cache(maxsize=1)
+def _counts_kernel() -> Any:
+    from ._numba import numba  # compiled (or loaded from numba's cache) on first use
+
+    return numba.njit(cache=True, nogil=True)(_counts_py)
+
+
+def _counts_fast(u_pts: NDArray[np.float64], r_pts: NDArray[np.float64], u_t: NDArray[np.float64],
+                 r_t: NDArray[np.float64], chord: float, tolerance: float, in_cone: NDArray[np.int64],
+                 nearer: NDArray[np.int64], farther: NDArray[np.int64]) -> None:
+    """Fill the three counts of :func:`cone_counts` in one pass over the targets (cube hashing as
+    :func:`_pairs_within`, but the points of a cube are counted where they are found)."""
+    span = int(math.floor(2.0 / chord)) + 3
+    key_p = _cube_keys(u_pts, chord, span)
+    order = np.argsort(key_p, kind="stable")
+    _counts_kernel()(key_p[order], np.ascontiguousarray(u_pts[order]), np.ascontiguousarray(r_pts[order]),
+                     _cube_keys(u_t, chord, span), np.ascontiguousarray(u_t), np.ascontiguousarray(r_t),
+                     float(chord), float(tolerance), span, in_cone, nearer, farther)
 
 
 def _pairs_within(u_pts: NDArray[np.float64], u_t: NDArray[np.float64],
@@ -86,14 +151,12 @@ def _pairs_within(u_pts: NDArray[np.float64], u_t: NDArray[np.float64],
     if len(u_pts) == 0 or len(u_t) == 0:
         return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
     span = int(math.floor(2.0 / chord)) + 3                      # cube coordinates of the unit sphere, offset
-    cell_p = np.floor(u_pts / chord).astype(np.int64) + (span // 2)
-    key_p = (cell_p[:, 0] * span + cell_p[:, 1]) * span + cell_p[:, 2]
+    key_p = _cube_keys(u_pts, chord, span)
     order = np.argsort(key_p, kind="stable")
     sorted_keys = key_p[order]
-    cell_t = np.floor(u_t / chord).astype(np.int64) + (span // 2)
     d = np.arange(-1, 2)
     offsets = ((d[:, None, None] * span + d[None, :, None]) * span + d[None, None, :]).ravel()   # (27,)
-    key_t = ((cell_t[:, 0] * span + cell_t[:, 1]) * span + cell_t[:, 2])[:, None] + offsets[None, :]
+    key_t = _cube_keys(u_t, chord, span)[:, None] + offsets[None, :]
     lo = np.searchsorted(sorted_keys, key_t, side="left").ravel()
     hi = np.searchsorted(sorted_keys, key_t, side="right").ravel()
     counts = hi - lo

@@ -209,7 +209,7 @@ def _hidden_or_unscanned(centres_h: NDArray[np.float64], points_h: NDArray[np.fl
                          params: Params, fov: FieldOfView) -> NDArray[np.bool_]:
     """Which cell centres (on the front face, in H) are unknown (see the module docstring)."""
     lengths, nearer, _, u_cells = cone_counts(points_h, sensor_h, centres_h, params.visibility_cone_deg,
-                                              params.visibility_tolerance)
+                                              params.visibility_tolerance, params.implementation)
     hidden = (lengths > 0) & (nearer > 0.5 * lengths)
     # Directions without any return: free inside the scanned field of view, unknown outside.
     R_sh = T_world_sensor[:3, :3].T @ T_world_heading[:3, :3]

@@ -244,26 +244,31 @@ class TerrainMap:
                            below=below, through=through)
 
     def _seen_through(self, a: Analysis, state: MapState, ask: NDArray[np.bool_]) -> NDArray[np.bool_]:
-        """Cells of ``ask`` whose overhead content the scan looked at and saw past (fusion docstring, 2)."""
+        """Cells of ``ask`` whose overhead content the scan looked at and saw past (fusion docstring, 2):
+        past its height at the cell's centre and at the four points a quarter cell from it.
+
+        The centres are tested first and only the cells that pass get the four other tests (the
+        same cells as testing all five everywhere; a map under a ceiling asks of thousands of cells
+        in each update, and nearly all of them fail at the centre)."""
         out = np.zeros(self.spec.shape, dtype=bool)
         ii, jj = np.nonzero(ask)
-        if ii.size == 0:
-            return out
         r = self.spec.resolution
         ox, oy = a.grid["origin"]
         quarter = 0.25 * r
-        offsets = np.array([[0.0, 0.0], [-quarter, -quarter], [-quarter, quarter], [quarter, -quarter],
-                            [quarter, quarter]])
-        xc = ox + (jj + 0.5) * r
-        yc = oy + (ii + 0.5) * r
-        pts = np.empty((ii.size, len(offsets), 3))
-        pts[:, :, 0] = xc[:, None] + offsets[None, :, 0]
-        pts[:, :, 1] = yc[:, None] + offsets[None, :, 1]
-        pts[:, :, 2] = state.overhead_z[ii, jj][:, None]
-        n, _, far, _ = cone_counts(a.cloud_world, a.sensor_origin, pts.reshape(-1, 3), a.params.visibility_cone_deg,
-                                   a.params.visibility_tolerance)
-        past = ((n > 0) & (far > 0.5 * n)).reshape(ii.size, len(offsets)).all(axis=1)
-        out[ii[past], jj[past]] = True
+        for offsets in (np.zeros((1, 2)), np.array([[-quarter, -quarter], [-quarter, quarter], [quarter, -quarter],
+                                                    [quarter, quarter]])):
+            if ii.size == 0:
+                break
+            pts = np.empty((ii.size, len(offsets), 3))
+            pts[:, :, 0] = (ox + (jj + 0.5) * r)[:, None] + offsets[None, :, 0]
+            pts[:, :, 1] = (oy + (ii + 0.5) * r)[:, None] + offsets[None, :, 1]
+            pts[:, :, 2] = state.overhead_z[ii, jj][:, None]
+            n, _, far, _ = cone_counts(a.cloud_world, a.sensor_origin, pts.reshape(-1, 3),
+                                       a.params.visibility_cone_deg, a.params.visibility_tolerance,
+                                       a.params.implementation)
+            past = ((n > 0) & (far > 0.5 * n)).reshape(ii.size, len(offsets)).all(axis=1)
+            ii, jj = ii[past], jj[past]
+        out[ii, jj] = True
         return out
 
     @property

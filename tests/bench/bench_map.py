@@ -41,23 +41,24 @@ def _maxrss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _scans(n: int) -> list[Any]:
+def _scans(n: int, ceiling_m: float | None = None) -> list[Any]:
     from sre import scenes
 
-    from .bench_workloads import enclosed_mixed
+    from .bench_workloads import CEILING_HEIGHT_M, enclosed_mixed
 
-    scene = enclosed_mixed()
+    scene = enclosed_mixed(ceiling_m=CEILING_HEIGHT_M if ceiling_m is None else ceiling_m)
     lidar = scenes.SpinningLidar(rings=16, fov_up_deg=10.0, fov_down_deg=-10.0, azimuth_step_deg=0.2, noise_m=0.03)
     poses = [scenes.pose_matrix((-1.0 + STEP_M * k, 0.0, 0.0), (0.0, 0.0, TURN_RAD * (k % 4))) for k in range(n)]
     return [scene.scan(lidar, base_pose=p, seed=k, with_seen_area=False) for k, p in enumerate(poses)]
 
 
-def measure(updates: int = 12, warmup: int = 2) -> dict[str, Any]:
-    """Time ``updates`` map updates (the first ``warmup`` untimed) and the peer on the same scans."""
+def measure(updates: int = 12, warmup: int = 2, ceiling_m: float | None = None) -> dict[str, Any]:
+    """Time ``updates`` map updates (the first ``warmup`` untimed) and the peer on the same scans;
+    ``ceiling_m`` lowers the room's ceiling (default 3.5 m, above ``max_clearance``: no overhead content)."""
     import sre
     from sre.mapping import TerrainMap
 
-    scans = _scans(updates)
+    scans = _scans(updates, ceiling_m)
     rss0 = None
     m = TerrainMap.from_spec(GRID)
     rows, peer = [], []
@@ -79,6 +80,8 @@ def measure(updates: int = 12, warmup: int = 2) -> dict[str, Any]:
         "fusion_over_analysis": med["fusion"] / statistics.median(peer),
         "map_mb": m.nbytes / 2**20, "pickled_mb": len(pickle.dumps(m)) / 2**20,
         "rss_growth_mb": _maxrss_mb() - (rss0 if rss0 is not None else 0.0), "known_cells": int(m.layers["known"].sum()),
+        "overhead_cells": int(np.isfinite(m._state.overhead_z).sum()),     # remembered overhead content
+        "ceiling_m": ceiling_m,
         "targets": {"fusion_ms": FUSION_TARGET_MS, "map_mb": MAP_MEMORY_TARGET_MB},
     }
 
@@ -88,7 +91,9 @@ def render(r: dict[str, Any]) -> str:
     ok = lambda good: "met" if good else "NOT met"  # noqa: E731
     lines = [
         f"Terrain map update: {r['points']} points into a {r['grid']['size'][0]:g} x {r['grid']['size'][1]:g} m map at "
-        f"{r['grid']['resolution']:g} m, {r['grid']['yaw_bins']} yaw bins, 2 modes (median of {r['updates']} updates)",
+        f"{r['grid']['resolution']:g} m, {r['grid']['yaw_bins']} yaw bins, 2 modes (median of {r['updates']} updates"
+        + (f"; ceiling at {r['ceiling_m']:g} m, {r['overhead_cells']} cells with overhead content" if r.get("ceiling_m")
+           else "") + ")",
         "| analysis | observe | fuse | layers | **fusion** | total | peer: sre.analyze alone |",
         "| --- | --- | --- | --- | --- | --- | --- |",
         f"| {med['analysis']:.1f} | {med['observe']:.1f} | {med['fuse']:.1f} | {med['layers']:.1f} | "
@@ -104,11 +109,13 @@ def render(r: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.bench.bench_map", description=__doc__.splitlines()[0])
     ap.add_argument("--updates", type=int, default=12, help="map updates (default 12; the first 2 are untimed)")
+    ap.add_argument("--ceiling", type=float, default=None, metavar="M",
+                    help="lower the room's ceiling to M metres (overhead content in the map; e.g. 2.5)")
     ap.add_argument("--json", action="store_true", help="print the result as JSON instead of the table")
     a = ap.parse_args(argv)
     if a.updates < 3:
         ap.error("--updates must be >= 3")
-    r = measure(a.updates)
+    r = measure(a.updates, ceiling_m=a.ceiling)
     sys.stdout.write((json.dumps(r) if a.json else render(r)) + "\n")
     return 0
 

@@ -443,3 +443,59 @@ def test_a_drive_longer_than_the_map_keeps_it_bounded_and_centred():
     assert len(sizes) == 1 and sizes.pop() < 64 * 2 ** 20
     assert m.layers["known"][cells_where(m.grid, (20.0, 30.0), (-1.0, 1.0))].mean() > 0.95
     assert m.scans == 16 and m.grid["origin"] == [20.0, -10.0]
+
+
+def test_seen_through_tests_centres_first_with_the_same_cells_as_all_five():
+    """``_seen_through`` tests the four quarter-cell points only where the centre passes: same cells as all five."""
+    from sre._visibility import cone_counts
+
+    scene = scenes.table(height=2.0, size=(3.0, 3.0))          # a top above the sensor: overhead content
+    scan = scene.scan(MAP_LIDAR, seed=3, with_seen_area=False)
+    m = _map()
+    for k in range(4):                       # one scan from moving poses: tables (overhead content) all over
+        pose = scenes.pose_matrix((0.3 * k, 0.1 * k, 0.0), (0.0, 0.0, 0.2 * k))
+        m.update(scan.points, pose=pose, sensor_to_base=scan.sensor_to_base, stamp=float(k))
+    before = pickle.loads(pickle.dumps(m))
+    gone = scene.without("table_top", "table_legs").scan(MAP_LIDAR, seed=4, with_seen_area=False)
+    a = m.update(gone.points, pose=np.eye(4), sensor_to_base=gone.sensor_to_base, stamp=5.0)   # and then none
+    state = before._moved_to(a.grid["origin"])
+    ask = np.isfinite(state.overhead_z) & np.isfinite(state.elevation)
+    got = before._seen_through(a, state, ask)
+    ii, jj = np.nonzero(ask)
+    r, (ox, oy), q = m.spec.resolution, a.grid["origin"], 0.025
+    offsets = np.array([[0.0, 0.0], [-q, -q], [-q, q], [q, -q], [q, q]])
+    pts = np.stack([ox + (jj[:, None] + 0.5) * r + offsets[None, :, 0], oy + (ii[:, None] + 0.5) * r + offsets[None, :, 1],
+                    np.repeat(state.overhead_z[ii, jj][:, None], 5, axis=1)], axis=-1)
+    n, _, far, _ = cone_counts(a.cloud_world, a.sensor_origin, pts.reshape(-1, 3), P.visibility_cone_deg,
+                               P.visibility_tolerance, "reference")
+    past = ((n > 0) & (far > 0.5 * n)).reshape(-1, 5).all(axis=1)
+    want = np.zeros_like(got)
+    want[ii[past], jj[past]] = True
+    assert 0 < want.sum() < ask.sum() and np.array_equal(got, want)
+
+
+def test_seen_through_needs_the_centre_and_all_four_quarter_points():
+    """By hand: returns 3 m beyond a cell's overhead content straight through its centre, and returns short of it
+    2.5 deg to one side, inside the cone of the quarter point on that side only: the centre alone would pass."""
+    from types import SimpleNamespace
+
+    m = _map()
+    ox, oy = m.grid["origin"]
+    i, j = world_to_cell(m.grid, np.array([[2.05, 0.05]]))[0]
+    centre = np.array([ox + (j + 0.5) * 0.1, oy + (i + 0.5) * 0.1, 2.0])
+    origin = np.array([0.0, 0.0, 1.7])
+    u = (centre - origin) / np.linalg.norm(centre - origin)
+    side = np.cross(u, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    off = np.cos(np.radians(2.5)) * u + np.sin(np.radians(2.5)) * side
+    if side @ [1.0, 1.0, 0.0] < 0:                                 # any side works; keep it deterministic
+        off = np.cos(np.radians(2.5)) * u - np.sin(np.radians(2.5)) * side
+    cloud = np.concatenate([np.repeat([origin + 5.0 * u], 3, axis=0), np.repeat([origin + 1.0 * off], 5, axis=0)])
+    overhead = np.full(m.spec.shape, np.inf)
+    overhead[i, j] = 2.0
+    ask = np.zeros(m.spec.shape, dtype=bool)
+    ask[i, j] = True
+    state = SimpleNamespace(overhead_z=overhead)
+    for pts, want in ((cloud[:3], True), (cloud, False)):
+        a = SimpleNamespace(grid=m.grid, cloud_world=pts, sensor_origin=origin, params=P)
+        assert bool(m._seen_through(a, state, ask)[i, j]) is want

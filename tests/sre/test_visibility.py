@@ -27,13 +27,30 @@ def test_cone_pairs_equal_a_ball_query(n, t, chord):
     assert flat.tolist() == [i for h in hits for i in sorted(h)]
 
 
-def test_cone_counts_by_hand():
+@pytest.mark.parametrize("implementation", ["fast", "reference"])
+def test_cone_counts_by_hand(implementation):
     # From the origin, a target 3 m along +x; returns at 2 m and 4 m along +x (in the cone), one 1 degree off at
     # 3.05 m (in the cone, neither nearer nor farther by more than 0.1 m), one 5 degrees off (outside).
     off = lambda deg, r: [r * math.cos(math.radians(deg)), r * math.sin(math.radians(deg)), 0.0]  # noqa: E731
     pts = np.array([[2.0, 0, 0], [4.0, 0, 0], off(1.0, 3.05), off(5.0, 3.0)])
-    n, near, far, u = cone_counts(pts, np.zeros(3), np.array([[3.0, 0, 0], [0, 0, 5.0]]), 2.0, 0.1)
+    n, near, far, u = cone_counts(pts, np.zeros(3), np.array([[3.0, 0, 0], [0, 0, 5.0]]), 2.0, 0.1, implementation)
     assert n.tolist() == [3, 0] and near.tolist() == [1, 0] and far.tolist() == [1, 0]
     assert u.tolist() == [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
-    empty = cone_counts(np.empty((0, 3)), np.zeros(3), np.array([[1.0, 0, 0]]), 2.0, 0.1)
+    empty = cone_counts(np.empty((0, 3)), np.zeros(3), np.array([[1.0, 0, 0]]), 2.0, 0.1, implementation)
     assert [a.tolist() for a in empty[:3]] == [[0], [0], [0]]
+
+
+@pytest.mark.parametrize("n, t, cone_deg, seed", [(20000, 3000, 2.0, 1), (500, 4000, 10.0, 2), (3000, 200, 0.2, 3),
+                                                  (50, 50, 60.0, 4)])
+def test_the_fast_counts_equal_the_reference(n, t, cone_deg, seed):
+    rng = np.random.default_rng(seed)
+    origin = np.array([0.3, -0.2, 1.7])
+    pts = origin + _unit(rng.normal(size=(n, 3))) * rng.uniform(0.5, 20.0, size=(n, 1))
+    pts[: n // 10] = np.round(pts[: n // 10], 1)                  # lattice points: ties on cube faces and ranges
+    targets = np.concatenate([origin + _unit(rng.normal(size=(t // 2, 3))) * rng.uniform(0.5, 20.0, (t // 2, 1)),
+                              pts[rng.integers(0, n, t - t // 2)] + 0.01 * rng.normal(size=(t - t // 2, 3))])
+    fast = cone_counts(pts, origin, targets, cone_deg, 0.1, "fast")
+    ref = cone_counts(pts, origin, targets, cone_deg, 0.1, "reference")
+    assert fast[0].sum() > 0 and fast[1].sum() + fast[2].sum() > 0                # the case is not empty
+    for a, b in zip(fast, ref):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
