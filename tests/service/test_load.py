@@ -5,8 +5,9 @@ measured by ``python -m tests.bench.bench_load`` and kept in BENCHMARKS.md; this
 shared, so the bounds here are generous but still fail for a server that queues without
 bound (latency grows with the 30 s of backlog), stalls its event loop, or answers anything
 but 200 and 429. The load client measures its own event loop's lateness too: a run in which
-the machine stalled the client itself (seconds late: a host pause, not the server) measures
-nothing and is repeated, up to three times.
+the machine stalled the client itself (over 0.25 s late; 65-94 ms in good runs here, 471 ms in
+the CI run that failed on a host pause) measures nothing and is repeated, up to three times.
+The server runs in another process, so its own stalls do not show in the client's lateness.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from .load import run_load
 LATENCY_RATIO_BOUND = 3.0       # the issue's target is 2 (BENCHMARKS.md); a backlog would reach ~100
 HEALTH_P99_BOUND_S = 0.25       # the issue's target is 0.1; a stalled loop takes seconds
 HEALTH_MAX_BOUND_S = 1.0
-CLIENT_LAG_BOUND_S = 0.5        # the load client's own event loop later than this: the machine stalled, not the server
+CLIENT_LAG_BOUND_S = 0.25       # the client (another process) this late: the host stalled (65-94 ms in good runs)
 ATTEMPTS = 3
 
 
