@@ -878,22 +878,20 @@ def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[n
     for blk in range(n_blocks):
         kept[blk + 1] += kept[blk]
     m = kept[n_blocks]
-    out_faces = np.empty((m, 3), dtype=np.int64)
-    out_normal = np.empty((m, 3))
-    out_area = np.empty(m)
-    out_centroid = np.empty((m, 3))
-    out_edges = np.empty((m, 3))
-    for blk in numba.prange(n_blocks):  # concatenate the blocks, in order
+    # Concatenate the blocks in place, in order: a row only moves down (dst <= src), so copying
+    # block by block, row by row, never overwrites a row not yet copied. No second set of
+    # arrays: the largest mesh (the centroid mesh at 1M points) peaked here at twice its size.
+    for blk in range(1, n_blocks):
         src = blk * _LIFT_BLOCK
         for r in range(kept[blk + 1] - kept[blk]):
             dst = kept[blk] + r
-            out_area[dst] = area[src + r]
+            area[dst] = area[src + r]
             for q in range(3):
-                out_faces[dst, q] = faces[src + r, q]
-                out_normal[dst, q] = normal[src + r, q]
-                out_centroid[dst, q] = centroid[src + r, q]
-                out_edges[dst, q] = edges[src + r, q]
-    return out_faces, out_normal, out_area, out_centroid, out_edges
+                faces[dst, q] = faces[src + r, q]
+                normal[dst, q] = normal[src + r, q]
+                centroid[dst, q] = centroid[src + r, q]
+                edges[dst, q] = edges[src + r, q]
+    return faces[:m], normal[:m], area[:m], centroid[:m], edges[:m]
 
 
 #: ``rule`` codes of :func:`lift_and_filter`: no refinement, SPEC §2 'strict', the paper's literal rule.
