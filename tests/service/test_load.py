@@ -5,12 +5,14 @@ measured by ``python -m tests.bench.bench_load`` and kept in BENCHMARKS.md; this
 shared, so the bounds here are generous but still fail for a server that queues without
 bound (latency grows with the 30 s of backlog), stalls its event loop, or answers anything
 but 200 and 429. The load client measures its own event loop's lateness too: a run in which
-the machine stalled the client itself (over 0.25 s late; 65-94 ms in good runs here, 471 ms in
+the machine stalled the client itself (over 0.4 s late; 22-94 ms in good runs here, 471 ms in
 the CI run that failed on a host pause) measures nothing and is repeated, up to three times.
 The server runs in another process, so its own stalls do not show in the client's lateness.
 """
 
 from __future__ import annotations
+
+import gc
 
 import msgpack
 import pytest
@@ -24,7 +26,7 @@ from .load import run_load
 LATENCY_RATIO_BOUND = 3.0       # the issue's target is 2 (BENCHMARKS.md); a backlog would reach ~100
 HEALTH_P99_BOUND_S = 0.25       # the issue's target is 0.1; a stalled loop takes seconds
 HEALTH_MAX_BOUND_S = 1.0
-CLIENT_LAG_BOUND_S = 0.25       # the client (another process) this late: the host stalled (65-94 ms in good runs)
+CLIENT_LAG_BOUND_S = 0.4        # the client this late: the host stalled (22-94 ms in good runs, 471 ms in a bad one)
 ATTEMPTS = 3
 
 
@@ -35,8 +37,15 @@ def test_four_times_the_sustainable_rate_gives_only_200_and_429_with_bounded_lat
                           "sensor_to_base": {"matrix": scan.sensor_to_base.tolist()}, "grid": SMALL_GRID})
     stalled = []
     for _ in range(ATTEMPTS):
-        with running_server(workers=2, request_timeout_s=30) as s:       # queue: the default (1 for 2 workers)
-            rep = run_load(s.url, body, unloaded=10, concurrency=2, sustain_s=8.0, factor=4.0, overload_s=30.0)
+        # The client runs in pytest's process, whose heap the earlier tests have grown: frozen, so that a
+        # full garbage collection of it cannot stall the client's loop in the middle of a run.
+        gc.collect()
+        gc.freeze()
+        try:
+            with running_server(workers=2, request_timeout_s=30) as s:   # queue: the default (1 for 2 workers)
+                rep = run_load(s.url, body, unloaded=10, concurrency=2, sustain_s=8.0, factor=4.0, overload_s=30.0)
+        finally:
+            gc.unfreeze()
         fig = rep.summary()
         print(f"\nload: {fig}")
         if rep.client_lag_max_s < CLIENT_LAG_BOUND_S:
