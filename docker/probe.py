@@ -292,7 +292,8 @@ def _drive_maps(args: argparse.Namespace, lb: Any, replicas: list[Any], problems
             continue
         home[mid] = where[0]
     if len(set(home.values())) < len(replicas):
-        problems.append(f"{len(created)} maps created through the balancer, replicas holding one: {sorted(set(home.values()))}")
+        problems.append(f"{len(created)} maps created through the balancer, replicas holding one: "
+                        f"{sorted(set(home.values()))}")
     picked = {i: mid for mid, i in home.items()}    # one map per replica
     fixed = "probe-chosen-id"
     lb.create_map(frame_id="map", grid={"size": [8.0, 8.0], "resolution": 0.1}, map_id=fixed)

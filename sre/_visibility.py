@@ -22,8 +22,8 @@ __all__ = ["cone_counts"]
 
 
 def cone_counts(points: NDArray[np.float64], origin: NDArray[np.float64], targets: NDArray[np.float64],
-                cone_deg: float, tolerance: float, implementation: str = "fast") -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64],
-                                                            NDArray[np.float64]]:
+                cone_deg: float, tolerance: float, implementation: str = "fast"
+                ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
     """For each target, count the returns within ``cone_deg`` (half-angle) of its direction from ``origin``.
 
     Parameters

@@ -516,10 +516,9 @@ def _cmd_demo(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
     from . import scenes
 
     try:
-        import open3d  # noqa: F401 - the scene's ray caster
-    except ImportError:
-        raise _UsageError("sre demo scans a synthetic scene with open3d's ray caster, which the default "
-                          "install leaves out: pip install 'sre[scenes]'") from None
+        scenes.ray_caster()
+    except ModuleNotFoundError as exc:
+        raise _UsageError(f"sre demo: {exc}") from None
     if args.seed < 0:
         raise _UsageError(f"argument --seed: must be >= 0, got {args.seed}")
     _params_from(args.param)

@@ -47,7 +47,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import InvalidInputError, InvalidPoseError
 
 __all__ = [
-    "Part", "SpinningLidar", "DepthCamera", "Scan", "Scene", "pose_matrix", "look_at",
+    "Part", "SpinningLidar", "DepthCamera", "Scan", "Scene", "pose_matrix", "look_at", "ray_caster",
     "flat_floor", "ramp", "ramp_plane", "stairs", "rough_patch", "doorway", "tunnel", "table",
     "step", "corridor", "wall", "truss", "curved_body", "closet", "mixed",
     "PART_KINDS", "DEFAULT_SENSOR_HEIGHT_M", "DEFAULT_FLOOR_SIZE_M",
@@ -154,6 +154,24 @@ def _rot_y(a: float) -> NDArray[np.float64]:
 def _rot_z(a: float) -> NDArray[np.float64]:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def ray_caster() -> tuple[Any, Any]:
+    """``(open3d, open3d.core)``, which cast the rays of every scan here.
+
+    Raises
+    ------
+    ModuleNotFoundError
+        open3d is not installed: it is the ``scenes`` extra (``pip install 'sre[scenes]'``), which
+        the default install and the image leave out.
+    """
+    try:
+        import open3d
+        import open3d.core
+    except ImportError as exc:
+        raise ModuleNotFoundError("sre.scenes casts rays with open3d, which the default install leaves out: "
+                                  "pip install 'sre[scenes]'", name="open3d") from exc
+    return open3d, open3d.core
 
 
 def pose_matrix(position: ArrayLike = (0.0, 0.0, 0.0), rpy: ArrayLike = (0.0, 0.0, 0.0)) -> NDArray[np.float64]:
@@ -786,12 +804,7 @@ class Scene:
 
     def _cast(self, origin: np.ndarray, dirs_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cast rays; return t (float64, inf on a miss) and the hit face (int64, -1 on a miss)."""
-        try:
-            import open3d as o3d
-            import open3d.core as o3c
-        except ImportError as exc:
-            raise ModuleNotFoundError("sre.scenes casts rays with open3d, which the default install leaves out: "
-                                      "pip install 'sre[scenes]'", name="open3d") from exc
+        o3d, o3c = ray_caster()
 
         rc = self._raycaster
         if rc is None:

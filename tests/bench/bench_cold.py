@@ -108,7 +108,8 @@ def render(r: dict[str, Any]) -> str:
         "| --- | --- | --- | --- |",
         f"| `import sre` | {r['import_s'] * 1e3:.0f} ms | | |",
         f"| first `sre.analyze` / warm median | {r['first_s'] * 1e3:.0f} ms / {r['warm_s'] * 1e3:.0f} ms = "
-        f"{r['first_over_warm']:.2f}x | <= {FIRST_OVER_WARM_TARGET:.0f}x | {ok(r['first_over_warm'] <= FIRST_OVER_WARM_TARGET)} |",
+        f"{r['first_over_warm']:.2f}x | <= {FIRST_OVER_WARM_TARGET:.0f}x | "
+        f"{ok(r['first_over_warm'] <= FIRST_OVER_WARM_TARGET)} |",
         f"| `{r['cli']}`, wall, all in | {r['cli_s']:.2f} s | <= {CLI_TARGET_S} s | {ok(r['cli_s'] <= CLI_TARGET_S)} |",
         "",
         f"First call's stages over 5 ms [ms]: {stages}",

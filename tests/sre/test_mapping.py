@@ -464,7 +464,8 @@ def test_seen_through_tests_centres_first_with_the_same_cells_as_all_five():
     ii, jj = np.nonzero(ask)
     r, (ox, oy), q = m.spec.resolution, a.grid["origin"], 0.025
     offsets = np.array([[0.0, 0.0], [-q, -q], [-q, q], [q, -q], [q, q]])
-    pts = np.stack([ox + (jj[:, None] + 0.5) * r + offsets[None, :, 0], oy + (ii[:, None] + 0.5) * r + offsets[None, :, 1],
+    pts = np.stack([ox + (jj[:, None] + 0.5) * r + offsets[None, :, 0],
+                    oy + (ii[:, None] + 0.5) * r + offsets[None, :, 1],
                     np.repeat(state.overhead_z[ii, jj][:, None], 5, axis=1)], axis=-1)
     n, _, far, _ = cone_counts(a.cloud_world, a.sensor_origin, pts.reshape(-1, 3), P.visibility_cone_deg,
                                P.visibility_tolerance, "reference")
