@@ -43,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     with running_server(workers=args.workers, request_timeout_s=30) as s:
         for i in range(args.runs):
             fig = run_load(s.url, body, unloaded=20, concurrency=args.workers, sustain_s=10.0, factor=4.0,
+                           server_group=s.proc.pid,
                            overload_s=args.overload_s).summary()
             fig["loadavg_1min"] = round(os.getloadavg()[0], 2)
             runs.append(fig)

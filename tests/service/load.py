@@ -20,6 +20,7 @@ import asyncio
 import collections
 import ipaddress
 import statistics
+import os
 import time
 from dataclasses import dataclass, field
 from urllib.parse import urlsplit
@@ -53,6 +54,8 @@ class LoadReport:
     health_s: list[float] = field(default_factory=list)
     health_failures: int = 0
     client_lag_max_s: float = 0.0       # the longest the load client's own event loop was late (a stalled machine)
+    steal_max_s: float | None = None    # the most CPU time the hypervisor took from one vCPU in any 1 s (None: unknown)
+    foreign_cpu_share: float | None = None  # other processes' CPU time in the overload, share of all CPUs (None: unknown)
 
     def summary(self) -> dict[str, float | int | dict[str, int]]:
         """The figures, in seconds and requests per second."""
@@ -73,7 +76,92 @@ class LoadReport:
                 "health_probes": len(self.health_s), "health_failures": self.health_failures,
                 "health_p99_ms": round(percentile(self.health_s, 0.99) * 1e3, 1),
                 "health_max_ms": round(max(self.health_s) * 1e3, 1) if self.health_s else None,
-                "client_lag_max_ms": round(self.client_lag_max_s * 1e3, 1)}
+                "client_lag_max_ms": round(self.client_lag_max_s * 1e3, 1),
+                "steal_max_ms_per_s": None if self.steal_max_s is None else round(self.steal_max_s * 1e3, 1),
+                "foreign_cpu_share": None if self.foreign_cpu_share is None else round(self.foreign_cpu_share, 3)}
+
+    def disturbed(self, *, client_lag_s: float = 0.4, steal_s: float = 0.3, foreign: float = 0.15) -> str | None:
+        """Why this run measured the machine rather than the server (None: it did not).
+
+        The client's own loop late by over `client_lag_s`, the hypervisor taking over `steal_s`
+        of one vCPU in a second, or other processes using over `foreign` of all CPUs.
+        """
+        if self.client_lag_max_s > client_lag_s:
+            return f"the load client's loop was {self.client_lag_max_s * 1e3:.0f} ms late"
+        if self.steal_max_s is not None and self.steal_max_s > steal_s:
+            return f"the hypervisor took {self.steal_max_s * 1e3:.0f} ms of one vCPU in a second"
+        if self.foreign_cpu_share is not None and self.foreign_cpu_share > foreign:
+            return f"other processes used {self.foreign_cpu_share:.0%} of the CPUs"
+        return None
+
+
+class _HostMeter:
+    """What else ran on this machine while the load ran: CPU time of other processes, and the hypervisor's steal.
+
+    Linux only (``/proc``); elsewhere every figure stays None. `ours` is the server's process
+    group (its workers included) and this process. Steal is time a virtual machine's vCPU was
+    runnable but the hypervisor ran something else: a process on that vCPU (the server, a
+    worker) stalls while the load client, on another vCPU, may not notice.
+    """
+
+    TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+
+    def __init__(self, group: int | None) -> None:
+        self.group = group
+        self.steal: collections.deque[tuple[float, list[int]]] = collections.deque()   # the last second's samples
+        self.steal_max_s: float | None = None
+        self.start = self._cpu()
+
+    @staticmethod
+    def _stat() -> list[list[int]] | None:
+        try:
+            with open("/proc/stat") as f:
+                return [[int(v) for v in line.split()[1:]] for line in f if line.startswith("cpu")]
+        except (OSError, ValueError):
+            return None
+
+    def _ours_ticks(self) -> int:
+        total = 0
+        for entry in os.listdir("/proc"):
+            if not entry.isdigit():
+                continue
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(entry) == os.getpid() or (self.group is not None and int(fields[2]) == self.group):
+                total += int(fields[11]) + int(fields[12])          # utime + stime, every thread
+        return total
+
+    def _cpu(self) -> tuple[float, int, int] | None:
+        """(time, busy ticks of all CPUs, our processes' ticks)."""
+        rows = self._stat()
+        if rows is None:
+            return None
+        user, nice, system, _idle, _iowait, irq, softirq = rows[0][:7]
+        return time.perf_counter(), user + nice + system + irq + softirq, self._ours_ticks()
+
+    def tick(self) -> None:
+        """Sample the steal of each vCPU (call every few tens of ms)."""
+        rows = self._stat()
+        if rows is None or len(rows[0]) < 8:
+            return
+        now = time.perf_counter()
+        self.steal.append((now, [r[7] for r in rows[1:]]))
+        while len(self.steal) > 2 and now - self.steal[1][0] >= 1.0:
+            self.steal.popleft()
+        worst = max(b - a for a, b in zip(self.steal[0][1], self.steal[-1][1])) * self.TICK_S
+        self.steal_max_s = max(self.steal_max_s or 0.0, worst)
+
+    def foreign_share(self) -> float | None:
+        """CPU time of other processes since the start, as a share of all CPUs' time (0..1)."""
+        end = self._cpu()
+        if self.start is None or end is None:
+            return None
+        wall = (end[0] - self.start[0]) * (os.cpu_count() or 1)
+        foreign = (end[1] - self.start[1]) - (end[2] - self.start[2])
+        return max(0.0, foreign * self.TICK_S / wall)
 
 
 def _loopback(url: str) -> str:
@@ -103,7 +191,7 @@ async def _post(client: httpx.AsyncClient, body: bytes) -> tuple[int, float, str
 
 
 async def _load(url: str, body: bytes, *, unloaded: int, concurrency: int, sustain_s: float, factor: float,
-                overload_s: float, timeout_s: float) -> LoadReport:
+                overload_s: float, timeout_s: float, server_group: int | None) -> LoadReport:
     rep = LoadReport()
     limits = httpx.Limits(max_connections=1000, max_keepalive_connections=100)
     async with httpx.AsyncClient(base_url=url, timeout=httpx.Timeout(timeout_s, connect=5.0), limits=limits) as c:
@@ -154,11 +242,14 @@ async def _load(url: str, body: bytes, *, unloaded: int, concurrency: int, susta
             elif code:
                 rep.codes[code] += 1
 
-        async def ticker() -> None:          # how late the client itself wakes: its own measurements' error
+        meter = _HostMeter(server_group)
+
+        async def ticker() -> None:          # how late the client itself wakes, and the host's steal: the error
             while not stop.is_set():
                 t = time.perf_counter()
                 await asyncio.sleep(HEALTH_PERIOD_S)
                 rep.client_lag_max_s = max(rep.client_lag_max_s, time.perf_counter() - t - HEALTH_PERIOD_S)
+                meter.tick()
 
         prober = asyncio.create_task(health())
         clock = asyncio.create_task(ticker())
@@ -166,14 +257,22 @@ async def _load(url: str, body: bytes, *, unloaded: int, concurrency: int, susta
         n = int(rep.offered_rps * overload_s)
         await asyncio.gather(*(one(t0 + i / rep.offered_rps) for i in range(n)))
         rep.overload_seconds = time.perf_counter() - t0
+        rep.foreign_cpu_share = meter.foreign_share()
         stop.set()
         await prober
         await clock
+        rep.steal_max_s = meter.steal_max_s
     return rep
 
 
 def run_load(url: str, body: bytes, *, unloaded: int = 20, concurrency: int = 2, sustain_s: float = 10.0,
-             factor: float = 4.0, overload_s: float = 30.0, timeout_s: float = 60.0) -> LoadReport:
-    """The three phases against `url` (loopback only) with the msgpack request `body`."""
+             factor: float = 4.0, overload_s: float = 30.0, timeout_s: float = 60.0,
+             server_group: int | None = None) -> LoadReport:
+    """The three phases against `url` (loopback only) with the msgpack request `body`.
+
+    `server_group`: the server's process group, whose CPU time is not counted as another
+    process's (`LoadReport.foreign_cpu_share`).
+    """
     return asyncio.run(_load(_loopback(url), body, unloaded=unloaded, concurrency=concurrency,
-                             sustain_s=sustain_s, factor=factor, overload_s=overload_s, timeout_s=timeout_s))
+                             sustain_s=sustain_s, factor=factor, overload_s=overload_s, timeout_s=timeout_s,
+                             server_group=server_group))
