@@ -80,7 +80,7 @@ class LoadReport:
                 "steal_max_ms_per_s": None if self.steal_max_s is None else round(self.steal_max_s * 1e3, 1),
                 "foreign_cpu_share": None if self.foreign_cpu_share is None else round(self.foreign_cpu_share, 3)}
 
-    def disturbed(self, *, client_lag_s: float = 0.4, steal_s: float = 0.3, foreign: float = 0.15) -> str | None:
+    def disturbed(self, *, client_lag_s: float = 0.4, steal_s: float = 0.25, foreign: float = 0.15) -> str | None:
         """Why this run measured the machine rather than the server (None: it did not).
 
         The client's own loop late by over `client_lag_s`, the hypervisor taking over `steal_s`
