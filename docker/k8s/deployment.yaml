@@ -1,4 +1,5 @@
 # SRE service: stateless per request, so it scales horizontally behind the Service below.
+# Terrain maps (/v1/maps) live in one pod each: for them use docker/k8s/maps (StatefulSet + router).
 # Image: build with docker/Dockerfile and push it where the cluster can pull it; set the
 # reference here or with `kustomize edit set image sre=REGISTRY/sre:TAG` (kustomization.yaml).
 apiVersion: apps/v1
