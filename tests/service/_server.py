@@ -49,20 +49,25 @@ def _stop(proc: subprocess.Popen) -> None:
         pass
 
 
-def children_of(pid: int) -> list[int]:
-    """Pids whose parent is `pid` (from /proc), zombies excluded."""
-    out = []
+def proc_stats() -> Iterator[tuple[int, list[str]]]:
+    """(pid, fields of ``/proc/<pid>/stat`` after the command name) of every process now (Linux).
+
+    ``fields[0]`` is the state, ``[1]`` the parent, ``[2]`` the process group, ``[11]`` and
+    ``[12]`` user and system time in clock ticks (man 5 proc, fields 3 onwards).
+    """
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
             continue
         try:
             with open(f"/proc/{entry}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
+                yield int(entry), f.read().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        if fields[0] != "Z" and int(fields[1]) == pid:
-            out.append(int(entry))
-    return sorted(out)
+
+
+def children_of(pid: int) -> list[int]:
+    """Pids whose parent is `pid` (from /proc), zombies excluded."""
+    return sorted(child for child, fields in proc_stats() if fields[0] != "Z" and int(fields[1]) == pid)
 
 
 def alive(pid: int) -> bool:

@@ -121,18 +121,10 @@ class _HostMeter:
             return None
 
     def _ours_ticks(self) -> int:
-        total = 0
-        for entry in os.listdir("/proc"):
-            if not entry.isdigit():
-                continue
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(entry) == os.getpid() or (self.group is not None and int(fields[2]) == self.group):
-                total += int(fields[11]) + int(fields[12])          # utime + stime, every thread
-        return total
+        from ._server import proc_stats
+
+        return sum(int(f[11]) + int(f[12]) for pid, f in proc_stats()       # utime + stime, every thread
+                   if pid == os.getpid() or (self.group is not None and int(f[2]) == self.group))
 
     def _cpu(self) -> tuple[float, int, int] | None:
         """(time, busy ticks of all CPUs, our processes' ticks)."""
