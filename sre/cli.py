@@ -584,6 +584,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     2
     """
     stdout, stderr = sys.stdout, sys.stderr
+    if argv is None:                    # run as the program (not called from a test or another program)
+        from .allocator import retain_freed_memory
+
+        retain_freed_memory()            # replay and repeated stages reuse freed pages (sre.allocator)
     args_list = list(sys.argv[1:] if argv is None else argv)
     plugins = plugin_commands()
     if args_list[:1] and args_list[0] in plugins and args_list[0] not in _COMMANDS:

@@ -1,0 +1,70 @@
+"""How much freed memory the C allocator keeps: fewer page faults between analyses (glibc only).
+
+An analysis allocates and frees arrays of a few MB at every stage (numpy's and numba's go
+through ``malloc``). glibc hands the free memory at the top of a heap back to the system as
+soon as it exceeds its trim threshold, so the next stage, or the next scan, touches fresh
+pages again and the kernel zero-fills each one: about 3,700 minor page faults per 30k-point
+analysis here, 9,600 when the heap is trimmed before each (as the service's workers do, to
+measure their idle memory). Keeping a pad of freed memory per heap (``M_TOP_PAD``) lets it be
+reused instead.
+
+Measured 2026-12-21, 2 cores, one process alternating the settings (30k sweep ``vlp16_30k``,
+``python -m tests.bench.bench_allocator``): with the heap trimmed before each analysis,
+117 -> 101 ms wall median with a 64 MiB pad kept at each trim (idle anonymous memory 125 ->
+135 MB); without trims 111 -> 101 ms (CPU 177 -> 163 ms); the 260k sweep -4 %, 1M points no
+change; peak RSS at 1M unchanged (1037 vs 1033 MB above the start).
+
+It is a process-wide setting, so the library never makes it on import: ``sre``'s command
+line and the service's workers call :func:`retain_freed_memory` at start; a program that
+analyses many scans can do the same (or set ``MALLOC_TOP_PAD_`` in its environment).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import sys
+from typing import Any
+
+__all__ = ["DEFAULT_PAD_BYTES", "retain_freed_memory", "release_freed_memory"]
+
+DEFAULT_PAD_BYTES = 64 * 2**20
+"""Freed memory kept per heap [bytes]: more than one 30k-point analysis churns through."""
+
+_M_TOP_PAD = -2     # glibc malloc.h
+_libc: Any = None
+
+
+def _glibc() -> Any:
+    global _libc
+    if _libc is None:
+        _libc = False
+        name = ctypes.util.find_library("c") if sys.platform.startswith("linux") else None
+        try:
+            lib = ctypes.CDLL(name) if name else None
+            if lib is not None and hasattr(lib, "mallopt") and hasattr(lib, "malloc_trim"):
+                lib.mallopt.argtypes, lib.malloc_trim.argtypes = [ctypes.c_int, ctypes.c_int], [ctypes.c_size_t]
+                _libc = lib
+        except OSError:
+            pass
+    return _libc or None
+
+
+def retain_freed_memory(pad_bytes: int = DEFAULT_PAD_BYTES) -> bool:
+    """Keep up to `pad_bytes` [bytes] of freed memory per heap instead of returning it at once.
+
+    Returns True where the C library took the setting (glibc), False elsewhere (nothing changes).
+    """
+    if not 0 <= pad_bytes < 2**31:
+        raise ValueError(f"`pad_bytes` must be in [0, 2**31), got {pad_bytes}")
+    lib = _glibc()
+    return bool(lib is not None and lib.mallopt(_M_TOP_PAD, int(pad_bytes)) == 1)
+
+
+def release_freed_memory(keep_bytes: int = 0) -> bool:
+    """Return freed memory to the system now, keeping `keep_bytes` [bytes] at the top of the heap.
+
+    Returns True where some memory was released (glibc ``malloc_trim``), False otherwise.
+    """
+    lib = _glibc()
+    return bool(lib is not None and lib.malloc_trim(max(0, int(keep_bytes))) == 1)
