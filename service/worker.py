@@ -24,7 +24,7 @@ Wire protocol (``multiprocessing.connection`` frames, pickle):
 
 Between jobs the worker hands freed heap back to the system (glibc ``malloc_trim``) but for
 :data:`sre.allocator.DEFAULT_PAD_BYTES`, which it keeps for the next job
-(:func:`sre.allocator.retain_freed_memory`: 11-14 % less time per 30k-point analysis, about 10 MB
+(:func:`sre.allocator.retain_freed_memory`: 7-14 % less time per 30k-point analysis, about 10 MB
 more idle memory), so that its idle memory is what the next job's estimate is added to.
 """
 
