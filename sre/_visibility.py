@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["cone_counts"]
+__all__ = ["cone_counts", "ConeCounter"]
 
 
 def cone_counts(points: NDArray[np.float64], origin: NDArray[np.float64], targets: NDArray[np.float64],
@@ -56,30 +56,56 @@ def cone_counts(points: NDArray[np.float64], origin: NDArray[np.float64], target
     >>> n.tolist(), near.tolist(), far.tolist()
     ([2], [1], [1])
     """
-    d_pts = np.asarray(points, dtype=np.float64) - origin
-    r_pts = np.linalg.norm(d_pts, axis=1)
-    ok = r_pts > 1e-9
-    d_pts, r_pts = d_pts[ok], r_pts[ok]
-    d_t = np.asarray(targets, dtype=np.float64).reshape(-1, 3) - origin
-    r_t = np.linalg.norm(d_t, axis=1)
-    u_t = d_t / np.maximum(r_t, 1e-12)[:, None]
-    n_t = len(u_t)
-    in_cone = np.zeros(n_t, dtype=np.int64)
-    nearer = np.zeros(n_t, dtype=np.int64)
-    farther = np.zeros(n_t, dtype=np.int64)
-    if len(r_pts) == 0 or n_t == 0:
+    return ConeCounter(points, origin, cone_deg, tolerance, implementation)(targets)
+
+
+class ConeCounter:
+    """:func:`cone_counts` of one scan for several sets of targets: the returns are hashed once.
+
+    Same arguments as :func:`cone_counts` but the targets; calling it with (T, 3) targets gives
+    what :func:`cone_counts` gives for them.
+    """
+
+    def __init__(self, points: NDArray[np.float64], origin: NDArray[np.float64], cone_deg: float, tolerance: float,
+                 implementation: str = "fast") -> None:
+        self.origin = np.asarray(origin, dtype=np.float64)
+        d_pts = np.asarray(points, dtype=np.float64) - self.origin
+        r_pts = np.linalg.norm(d_pts, axis=1)
+        ok = r_pts > 1e-9
+        self.r_pts = r_pts[ok]
+        self.u_pts = d_pts[ok] / self.r_pts[:, None]
+        self.chord = 2.0 * math.sin(math.radians(cone_deg) / 2.0)
+        self.tolerance = float(tolerance)
+        self.implementation = implementation
+        if implementation == "fast" and len(self.r_pts):
+            self.span = int(math.floor(2.0 / self.chord)) + 3
+            key_p = _cube_keys(self.u_pts, self.chord, self.span)
+            order = np.argsort(key_p, kind="stable")
+            self.sorted = (key_p[order], np.ascontiguousarray(self.u_pts[order]), np.ascontiguousarray(self.r_pts[order]))
+
+    def __call__(self, targets: NDArray[np.float64]
+                 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+        d_t = np.asarray(targets, dtype=np.float64).reshape(-1, 3) - self.origin
+        r_t = np.linalg.norm(d_t, axis=1)
+        u_t = d_t / np.maximum(r_t, 1e-12)[:, None]
+        n_t = len(u_t)
+        in_cone = np.zeros(n_t, dtype=np.int64)
+        nearer = np.zeros(n_t, dtype=np.int64)
+        farther = np.zeros(n_t, dtype=np.int64)
+        if len(self.r_pts) == 0 or n_t == 0:
+            return in_cone, nearer, farther, u_t
+        if self.implementation == "fast":
+            _counts_kernel()(*self.sorted, _cube_keys(u_t, self.chord, self.span), np.ascontiguousarray(u_t),
+                             np.ascontiguousarray(r_t), float(self.chord), self.tolerance, self.span, in_cone, nearer,
+                             farther)
+            return in_cone, nearer, farther, u_t
+        owner, flat = _pairs_within(self.u_pts, u_t, self.chord)
+        in_cone = np.bincount(owner, minlength=n_t).astype(np.int64)
+        if in_cone.sum():
+            r_hit, r_own = self.r_pts[flat], r_t[owner]
+            nearer = np.bincount(owner, weights=r_hit < r_own - self.tolerance, minlength=n_t).astype(np.int64)
+            farther = np.bincount(owner, weights=r_hit > r_own + self.tolerance, minlength=n_t).astype(np.int64)
         return in_cone, nearer, farther, u_t
-    chord = 2.0 * math.sin(math.radians(cone_deg) / 2.0)
-    if implementation == "fast":
-        _counts_fast(d_pts / r_pts[:, None], r_pts, u_t, r_t, chord, tolerance, in_cone, nearer, farther)
-        return in_cone, nearer, farther, u_t
-    owner, flat = _pairs_within(d_pts / r_pts[:, None], u_t, chord)
-    in_cone = np.bincount(owner, minlength=n_t).astype(np.int64)
-    if in_cone.sum():
-        r_hit, r_own = r_pts[flat], r_t[owner]
-        nearer = np.bincount(owner, weights=r_hit < r_own - tolerance, minlength=n_t).astype(np.int64)
-        farther = np.bincount(owner, weights=r_hit > r_own + tolerance, minlength=n_t).astype(np.int64)
-    return in_cone, nearer, farther, u_t
 
 
 def _cube_keys(u: NDArray[np.float64], chord: float, span: int) -> NDArray[np.int64]:
@@ -121,19 +147,6 @@ def _counts_kernel() -> Any:
     from ._numba import numba  # compiled (or loaded from numba's cache) on first use
 
     return numba.njit(cache=True, nogil=True)(_counts_py)
-
-
-def _counts_fast(u_pts: NDArray[np.float64], r_pts: NDArray[np.float64], u_t: NDArray[np.float64],
-                 r_t: NDArray[np.float64], chord: float, tolerance: float, in_cone: NDArray[np.int64],
-                 nearer: NDArray[np.int64], farther: NDArray[np.int64]) -> None:
-    """Fill the three counts of :func:`cone_counts` in one pass over the targets (cube hashing as
-    :func:`_pairs_within`, but the points of a cube are counted where they are found)."""
-    span = int(math.floor(2.0 / chord)) + 3
-    key_p = _cube_keys(u_pts, chord, span)
-    order = np.argsort(key_p, kind="stable")
-    _counts_kernel()(key_p[order], np.ascontiguousarray(u_pts[order]), np.ascontiguousarray(r_pts[order]),
-                     _cube_keys(u_t, chord, span), np.ascontiguousarray(u_t), np.ascontiguousarray(r_t),
-                     float(chord), float(tolerance), span, in_cone, nearer, farther)
 
 
 def _pairs_within(u_pts: NDArray[np.float64], u_t: NDArray[np.float64],

@@ -23,7 +23,7 @@ from ..params import Params
 from ..pipeline import Analysis, analyze
 from ..robot import RobotProfile
 from ..sensors import get_sensor
-from .._visibility import cone_counts
+from .._visibility import ConeCounter
 from ._rays import rays_below
 from .fusion import MapState, Observation, derived_layers, fuse, observation_variance
 
@@ -255,6 +255,8 @@ class TerrainMap:
         r = self.spec.resolution
         ox, oy = a.grid["origin"]
         quarter = 0.25 * r
+        count = ConeCounter(a.cloud_world, a.sensor_origin, a.params.visibility_cone_deg, a.params.visibility_tolerance,
+                            a.params.implementation)                # the returns hashed once for both passes
         for offsets in (np.zeros((1, 2)), np.array([[-quarter, -quarter], [-quarter, quarter], [quarter, -quarter],
                                                     [quarter, quarter]])):
             if ii.size == 0:
@@ -263,9 +265,7 @@ class TerrainMap:
             pts[:, :, 0] = (ox + (jj + 0.5) * r)[:, None] + offsets[None, :, 0]
             pts[:, :, 1] = (oy + (ii + 0.5) * r)[:, None] + offsets[None, :, 1]
             pts[:, :, 2] = state.overhead_z[ii, jj][:, None]
-            n, _, far, _ = cone_counts(a.cloud_world, a.sensor_origin, pts.reshape(-1, 3),
-                                       a.params.visibility_cone_deg, a.params.visibility_tolerance,
-                                       a.params.implementation)
+            n, _, far, _ = count(pts.reshape(-1, 3))
             past = ((n > 0) & (far > 0.5 * n)).reshape(ii.size, len(offsets)).all(axis=1)
             ii, jj = ii[past], jj[past]
         out[ii, jj] = True

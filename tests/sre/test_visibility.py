@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from sre._visibility import _pairs_within, cone_counts
+from sre._visibility import ConeCounter, _pairs_within, cone_counts
 
 
 def _unit(a):
@@ -54,3 +54,16 @@ def test_the_fast_counts_equal_the_reference(n, t, cone_deg, seed):
     assert fast[0].sum() > 0 and fast[1].sum() + fast[2].sum() > 0                # the case is not empty
     for a, b in zip(fast, ref):
         assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("implementation", ["fast", "reference"])
+def test_one_counter_answers_several_target_sets_as_separate_counts_do(implementation):
+    rng = np.random.default_rng(7)
+    pts = rng.normal(size=(3000, 3)) * [4.0, 4.0, 1.0]
+    origin = np.array([0.2, -0.1, 1.0])
+    counter = ConeCounter(pts, origin, 2.0, 0.1, implementation)
+    for seed in (1, 2):
+        targets = np.random.default_rng(seed).normal(size=(400, 3)) * 3.0
+        got, want = counter(targets), cone_counts(pts, origin, targets, 2.0, 0.1, "reference")   # fresh, numpy
+        assert all(np.array_equal(g, w) for g, w in zip(got, want))
+        assert got[0].sum() > 0                                     # the cones hold returns: not a vacuous match
