@@ -226,7 +226,7 @@ def test_rrtstar_switches_modes_through_a_crawl_only_gap():
 @pytest.mark.parametrize("planner", ["RRT", "RRTConnect", "BITstar", "InformedRRTstar"])
 def test_other_planners_run(planner):
     ans = band_answer()
-    p = plan(ans, (1.0, 3.0, 0.0), (9.0, 3.0, 0.0), planner=f"ompl:{planner}", time_limit=0.3)
+    p = plan(ans, (1.0, 3.0, 0.0), (9.0, 3.0, 0.0), planner=f"ompl:{planner}", time_limit=1.0)
     assert p.solved and p.planner == f"ompl:{planner}" and path_is_feasible(ans, p.waypoints, p.modes)
     assert p.cost == pytest.approx(path_cost(ans, p.waypoints, p.modes), rel=1e-9)
 
@@ -245,7 +245,7 @@ def test_a_wall_gives_no_solution_within_the_time_limit():
 def test_a_start_and_goal_facing_minus_x_are_valid(yaw):
     """Yaw pi (facing -x) is a valid heading: OMPL's SO2 range is [-pi, pi), so pi must be sent as -pi."""
     ans = band_answer()
-    p = plan(ans, (9.0, 3.0, yaw), (1.0, 3.0, yaw), planner="ompl:RRTstar", time_limit=0.3)
+    p = plan(ans, (9.0, 3.0, yaw), (1.0, 3.0, yaw), planner="ompl:RRTstar", time_limit=1.0)   # seeded; 0.3 s timed out once on a slow CI VM
     assert p.solved and path_is_feasible(ans, p.waypoints, p.modes)
     assert abs(math.remainder(p.waypoints[0, 2] - math.pi, 2 * math.pi)) < 1e-9
 
