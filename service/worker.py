@@ -84,7 +84,6 @@ class _Memory:
 
     def __init__(self) -> None:
         self.can_reset_peak = True
-        retain_freed_memory(DEFAULT_PAD_BYTES)
 
     status = staticmethod(read_status)
 
@@ -122,6 +121,7 @@ def _dump(ok: bool, value: Any, tb: str | None) -> tuple[bool, bytes, str | None
 
 def serve(conn: Any) -> None:
     """Answer jobs from `conn` until it closes."""
+    retain_freed_memory(DEFAULT_PAD_BYTES)      # freed pages kept for the next stage and job (sre.allocator)
     mem = _Memory()
     while True:
         mem.trim()

@@ -9,10 +9,10 @@ measure their idle memory). Keeping a pad of freed memory per heap (``M_TOP_PAD`
 reused instead.
 
 Measured 2026-12-21, 2 cores, one process alternating the settings (30k sweep ``vlp16_30k``,
-``python -m tests.bench.bench_allocator``): with the heap trimmed before each analysis,
-117 -> 101 ms wall median with a 64 MiB pad kept at each trim (idle anonymous memory 125 ->
-135 MB); without trims 111 -> 101 ms (CPU 177 -> 163 ms); the 260k sweep -4 %, 1M points no
-change; peak RSS at 1M unchanged (1037 vs 1033 MB above the start).
+``python -m tests.bench.bench_allocator``, three runs; BENCHMARKS.md): with the heap trimmed
+to the pad before each analysis, 0.86-0.93x the time with the heap trimmed to nothing (idle
+anonymous memory about 10 MB more); without trims 111 -> 101 ms (CPU 177 -> 163 ms); the 260k
+sweep -4 %, 1M points no change; peak RSS at 1M unchanged (1037 vs 1033 MB above the start).
 
 It is a process-wide setting, so the library never makes it on import: ``sre``'s command
 line and the service's workers call :func:`retain_freed_memory` at start; a program that
@@ -22,7 +22,6 @@ analyses many scans can do the same (or set ``MALLOC_TOP_PAD_`` in its environme
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import sys
 from typing import Any
 
@@ -39,9 +38,8 @@ def _glibc() -> Any:
     global _libc
     if _libc is None:
         _libc = False
-        name = ctypes.util.find_library("c") if sys.platform.startswith("linux") else None
-        try:
-            lib = ctypes.CDLL(name) if name else None
+        try:   # the process's own symbols hold the C library's (no ctypes.util.find_library: it runs ldconfig)
+            lib = ctypes.CDLL(None) if sys.platform.startswith("linux") else None
             if lib is not None and hasattr(lib, "mallopt") and hasattr(lib, "malloc_trim"):
                 lib.mallopt.argtypes, lib.malloc_trim.argtypes = [ctypes.c_int, ctypes.c_int], [ctypes.c_size_t]
                 _libc = lib
