@@ -170,7 +170,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.maps = MapStore(max_maps=settings.max_maps, ttl_s=settings.map_ttl_s, directory=settings.map_dir,
                               max_bytes=settings.max_map_bytes)
     app.state.overlays = OverlayStore()
-    app.dependency_overrides[get_settings] = lambda: settings
 
     app.include_router(analyze.router)
     app.include_router(maps.router)

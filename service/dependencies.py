@@ -1,4 +1,11 @@
-"""FastAPI dependencies: settings, the worker pool, metrics, auth. Tests swap them via ``dependency_overrides``."""
+"""FastAPI dependencies: settings, the worker pool, metrics, auth, each read from the app's state.
+
+All are ``async def`` and cheap: FastAPI runs a plain ``def`` dependency in a thread pool,
+a thread hop per dependency per request, and with any ``app.dependency_overrides`` entry it
+re-derives every dependency's signature (``inspect.signature``) on every request. Under a
+flood of refused requests those two took about a quarter of the event loop's time
+(py-spy, 2026-12-21), so the app keeps its settings in ``app.state`` instead of overriding.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +22,7 @@ from .metrics import Metrics
 from .pool import WorkPool
 from .settings import Settings
 
-__all__ = ["get_settings", "get_pool", "get_metrics", "require_token", "SettingsDep", "PoolDep", "MetricsDep",
+__all__ = ["get_settings", "app_settings", "get_pool", "get_metrics", "require_token", "SettingsDep", "PoolDep", "MetricsDep",
            "CallerDep"]
 
 
@@ -25,20 +32,25 @@ def get_settings() -> Settings:
     return Settings()
 
 
-def get_pool(request: Request) -> WorkPool:
+async def app_settings(request: Request) -> Settings:
+    """The settings the app was created with (:func:`service.app.create_app`)."""
+    return request.app.state.settings
+
+
+async def get_pool(request: Request) -> WorkPool:
     return request.app.state.pool
 
 
-def get_metrics(request: Request) -> Metrics:
+async def get_metrics(request: Request) -> Metrics:
     return request.app.state.metrics
 
 
-SettingsDep = Annotated[Settings, Depends(get_settings)]
+SettingsDep = Annotated[Settings, Depends(app_settings)]
 PoolDep = Annotated[WorkPool, Depends(get_pool)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 
 
-def require_token(request: Request, settings: SettingsDep) -> str | None:
+async def require_token(request: Request, settings: SettingsDep) -> str | None:
     """401 unless auth is off or ``Authorization: Bearer <token>`` names a configured token.
 
     Returns the caller's identity: the hex SHA-256 of its token (None when auth is off), so

@@ -25,12 +25,12 @@ import time
 from dataclasses import dataclass, field
 from urllib.parse import urlsplit
 
-import httpx
+from .loopback_client import TRANSPORT_ERRORS, LoopbackClient
 
 __all__ = ["LoadReport", "run_load", "percentile"]
 
 HEALTH_PERIOD_S = 0.05
-MSGPACK = {"Content-Type": "application/msgpack"}
+MSGPACK = (("Content-Type", "application/msgpack"),)
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -56,6 +56,7 @@ class LoadReport:
     client_lag_max_s: float = 0.0       # the longest the load client's own event loop was late (a stalled machine)
     steal_max_s: float | None = None    # the most CPU time the hypervisor took from one vCPU in any 1 s (None: unknown)
     foreign_cpu_share: float | None = None  # other processes' CPU time in the overload, share of all CPUs (None: unknown)
+    connections_opened: int = 0         # TCP connections the client opened in all three phases
 
     def summary(self) -> dict[str, float | int | dict[str, int]]:
         """The figures, in seconds and requests per second."""
@@ -77,6 +78,7 @@ class LoadReport:
                 "health_p99_ms": round(percentile(self.health_s, 0.99) * 1e3, 1),
                 "health_max_ms": round(max(self.health_s) * 1e3, 1) if self.health_s else None,
                 "client_lag_max_ms": round(self.client_lag_max_s * 1e3, 1),
+                "connections_opened": self.connections_opened,
                 "steal_max_ms_per_s": None if self.steal_max_s is None else round(self.steal_max_s * 1e3, 1),
                 "foreign_cpu_share": None if self.foreign_cpu_share is None else round(self.foreign_cpu_share, 3)}
 
@@ -167,28 +169,27 @@ def _loopback(url: str) -> str:
     return url.rstrip("/")
 
 
-async def _post(client: httpx.AsyncClient, body: bytes) -> tuple[int, float, str | None]:
+async def _post(client: LoopbackClient, body: bytes, timeout_s: float) -> tuple[int, float, str | None]:
     t0 = time.perf_counter()
-    r = await client.post("/v1/analyze", content=body, headers=MSGPACK)
+    status, answer = await client.request("POST", "/v1/analyze", body, MSGPACK, timeout_s=timeout_s)
     dt = time.perf_counter() - t0
     code = None
-    if r.status_code != 200:
+    if status != 200:
         try:
             import msgpack
 
-            code = msgpack.unpackb(r.content)["error"]["code"]
+            code = msgpack.unpackb(answer)["error"]["code"]
         except Exception:  # noqa: BLE001 - a body that is not ours is counted by its status alone
             code = "?"
-    return r.status_code, dt, code
+    return status, dt, code
 
 
 async def _load(url: str, body: bytes, *, unloaded: int, concurrency: int, sustain_s: float, factor: float,
                 overload_s: float, timeout_s: float, server_group: int | None) -> LoadReport:
     rep = LoadReport()
-    limits = httpx.Limits(max_connections=1000, max_keepalive_connections=100)
-    async with httpx.AsyncClient(base_url=url, timeout=httpx.Timeout(timeout_s, connect=5.0), limits=limits) as c:
+    async with LoopbackClient(url) as c:
         for _ in range(unloaded):
-            status, dt, _ = await _post(c, body)
+            status, dt, _ = await _post(c, body, timeout_s)
             if status == 200:
                 rep.sequential_s.append(dt)
 
@@ -197,7 +198,7 @@ async def _load(url: str, body: bytes, *, unloaded: int, concurrency: int, susta
         async def closed_loop() -> None:
             nonlocal done
             while time.perf_counter() < t_end:
-                status, dt, _ = await _post(c, body)
+                status, dt, _ = await _post(c, body, timeout_s)
                 done += status == 200
                 if status == 200:
                     rep.unloaded_s.append(dt)
@@ -213,18 +214,18 @@ async def _load(url: str, body: bytes, *, unloaded: int, concurrency: int, susta
             while not stop.is_set():
                 t = time.perf_counter()
                 try:
-                    r = await c.get("/v1/health", timeout=5.0)
+                    status, _ = await c.request("GET", "/v1/health", timeout_s=5.0)
                     rep.health_s.append(time.perf_counter() - t)
-                    rep.health_failures += r.status_code != 200
-                except httpx.HTTPError:
+                    rep.health_failures += status != 200
+                except TRANSPORT_ERRORS:
                     rep.health_failures += 1
                 await asyncio.sleep(HEALTH_PERIOD_S)
 
         async def one(at: float) -> None:
             await asyncio.sleep(max(0.0, at - time.perf_counter()))
             try:
-                status, dt, code = await _post(c, body)
-            except httpx.HTTPError as exc:
+                status, dt, code = await _post(c, body, timeout_s)
+            except TRANSPORT_ERRORS as exc:
                 rep.statuses[-1] += 1
                 rep.codes[type(exc).__name__] += 1
                 return
@@ -254,6 +255,7 @@ async def _load(url: str, body: bytes, *, unloaded: int, concurrency: int, susta
         await prober
         await clock
         rep.steal_max_s = meter.steal_max_s
+        rep.connections_opened = c.opened
     return rep
 
 
