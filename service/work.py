@@ -67,7 +67,8 @@ def run_job(job: Job) -> JobResult:
         raise InvalidRequestError(f"a value of the request is too large to compute with ({exc}); use values "
                                   "of a physical size") from exc
     except (MemoryError, ValueError) as exc:
-        if isinstance(exc, ValueError) and (isinstance(exc, InvalidInputError) or "array is too big" not in str(exc)):
+        if isinstance(exc, ValueError) and (isinstance(exc, InvalidInputError) or not any(
+                m in str(exc) for m in ("array is too big", "Maximum allowed size exceeded"))):
             raise
         raise PayloadTooLargeError(
             "the analysis would need more memory than this server can give one request: send fewer points, a "

@@ -458,6 +458,32 @@ def _flat_cells(x: NDArray[np.float64], y: NDArray[np.float64], origin: Any, r: 
 
 # --------------------------------------------------------------------------- footprints
 
+MAX_FOOTPRINT_CELLS = 128
+"""The farthest a footprint may reach from the base's cell, in cells (e.g. 12.8 m at 0.1 m, 1.28 m at
+0.01 m). A kernel of half-width h holds (2h + 1)^2 cells per yaw bin, and its erosion costs that
+many rows of runs per grid cell: a body of 6e16 m (a fuzzed request) would allocate without bound."""
+
+
+def footprint_half_width(mode: Mode, resolution: float, inflation: float = 0.0) -> int:
+    """Half-width h [cells] of :func:`footprint_kernels`' kernels; InvalidParameterError past
+    :data:`MAX_FOOTPRINT_CELLS`."""
+    a, b, _ = mode.semi_axes
+    cx, cy, _ = mode.center
+    reach = max(a, b) + inflation + math.hypot(cx, cy)                  # [m] from the base
+    if not reach / resolution < MAX_FOOTPRINT_CELLS - 1:
+        raise InvalidParameterError(
+            f"mode {mode.name!r}: its footprint reaches {reach:.4g} m from the base, over {MAX_FOOTPRINT_CELLS} "
+            f"cells of {resolution} m; use a coarser `grid.resolution` or a body of a physical size",
+            field="robot.modes")
+    return int(math.ceil(reach / resolution)) + 1
+
+
+def check_footprints(robot: RobotProfile, spec: GridSpec) -> None:
+    """InvalidParameterError unless every mode's footprint kernel is within :data:`MAX_FOOTPRINT_CELLS`."""
+    for m in robot.modes:
+        footprint_half_width(m, spec.resolution, spec.footprint_inflation)
+
+
 def footprint_kernels(mode: Mode, resolution: float, yaw_bins: int, inflation: float = 0.0) -> NDArray[np.bool_]:
     """Cells covered by a mode's footprint ellipse, per yaw bin.
 
@@ -489,10 +515,10 @@ def footprint_kernels(mode: Mode, resolution: float, yaw_bins: int, inflation: f
     >>> bool(k[0][3, 5]), bool(k[0][5, 3]), bool(k[1][5, 3])   # yaw 0 reaches +x; yaw 90° reaches +y
     (True, False, True)
     """
+    h = footprint_half_width(mode, resolution, inflation)
     a, b, _ = mode.semi_axes
     cx, cy, _ = mode.center
     a, b = a + inflation, b + inflation
-    h = int(math.ceil((max(a, b) + math.hypot(cx, cy)) / resolution)) + 1
     off = np.arange(-h, h + 1) * resolution
     dy, dx = np.meshgrid(off, off, indexing="ij")                      # (H, W): row offset = y
     yaw = yaw_bin_centers(yaw_bins)[:, None, None]

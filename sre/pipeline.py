@@ -221,9 +221,10 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         rob = RobotProfile.from_any(robot)
         spec = None
         if grid is not False:
-            from .layers import GridSpec
+            from .layers import GridSpec, check_footprints
 
             spec = GridSpec.from_mapping(None if grid is True else grid)
+            check_footprints(rob, spec)
         pts = _as_points(points)
         T_wb = pose_to_matrix(pose, "pose")
         T_bs = pose_to_matrix(sensor_to_base, "sensor_to_base")

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InvalidInputError, StaleScanError
-from ..layers import GridSpec, grid_metadata, layer_names
+from ..layers import GridSpec, check_footprints, grid_metadata, layer_names
 from ..params import Params
 from ..pipeline import Analysis, analyze
 from ..robot import RobotProfile
@@ -133,6 +133,7 @@ class TerrainMap:
     def _init(self, spec: GridSpec, robot: RobotProfile, params: Params, frame: str, sensor: str | None) -> None:
         if not isinstance(frame, str) or not frame:
             raise InvalidInputError(f"`frame` must be a non-empty string, got {frame!r}", field="frame")
+        check_footprints(robot, spec)
         self.spec, self.robot, self.params, self.frame = spec, robot, params, frame
         self.sensor = None if sensor is None else get_sensor(sensor).name
 

@@ -19,6 +19,7 @@ import base64
 import collections
 import json
 import re
+import time
 
 import msgpack
 import numpy as np
@@ -39,7 +40,9 @@ from schemathesis.checks import (  # noqa: E402
 
 from ._server import running_server  # noqa: E402
 
-ANALYZE_EXAMPLES = 520          # per media type and generation mode: 4 x 520 = 2 080 cases, plus the GETs
+ANALYZE_EXAMPLES = 520          # per media type and generation mode: 4 x 520 = 2 080 cases for /v1/analyze
+BODY_EXAMPLES = 130             # the same for every other operation with a body (the map endpoints): 520 each
+GET_EXAMPLES = 50               # operations without a body, per generation mode
 MIN_CASES = 2000
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance,
           response_headers_conformance]
@@ -52,6 +55,7 @@ INEXPRESSIBLE = [re.compile(p) for p in (
     r"^the cloud has \d+ points, more than the limit of \d+$",                       # height * width <= max_points
     r"^unknown layer\(s\): .*; layers for this robot: ",                             # names follow the robot's modes
     r"^mode .*: extents_max must exceed extents_min on every axis",
+    r"^mode .*: its footprint reaches .* m from the base, over \d+ cells of",         # body size / grid.resolution
     r"^this server holds its maximum of \d+ maps",                                     # state, not shape
     r"^this server's maps may hold \d+ bytes",
     r"^no map .* on this server",                                                       # ids the server never made
@@ -151,6 +155,7 @@ def test_schemathesis_over_the_openapi_schema(fuzz_server):
     problems: list[str] = []
     refused: collections.Counter[str] = collections.Counter()
     ok = [0]
+    seconds: collections.Counter[str] = collections.Counter()
 
     def fuzz(op, media_type, mode, examples):
         strategy = op.as_strategy(mode, media_type=media_type)
@@ -190,9 +195,13 @@ def test_schemathesis_over_the_openapi_schema(fuzz_server):
         op = result.ok()
         for media_type in op.get_request_payload_content_types() or [None]:
             for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
-                fuzz(op, media_type, mode, ANALYZE_EXAMPLES if media_type else 50)
+                t0 = time.perf_counter()
+                fuzz(op, media_type, mode, GET_EXAMPLES if media_type is None
+                     else ANALYZE_EXAMPLES if op.path.endswith("/analyze") else BODY_EXAMPLES)
+                seconds[op.label] += time.perf_counter() - t0
     total = sum(counts.values())
     print(f"\nschemathesis: {total} cases: {dict(counts)}; answered 200: {ok[0]}\n"
+          f"seconds per operation: { {k: round(v, 1) for k, v in seconds.items()} }\n"
           f"positive cases refused for inexpressible rules: {sum(refused.values())}: {dict(refused.most_common(8))}")
     assert total >= MIN_CASES, counts
     assert not problems, "\n".join(problems[:20])

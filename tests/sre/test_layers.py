@@ -13,6 +13,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+import sre
+
 from sre.errors import InvalidInputError, InvalidParameterError
 from sre.layers import (LAYER_NAMES_BASE, UNKNOWN_MODE, GridSpec, cell_to_world, compute_layers,
                         footprint_kernels, grid_metadata, layer_names, world_to_cell, yaw_bin_centers,
@@ -373,6 +375,26 @@ def test_footprint_kernels_match_brute_force():
                 expect[di + h, dj + h] = (qx / a) ** 2 + (qy / b) ** 2 <= 1 + 1e-9
         assert np.array_equal(k[bin_], expect), bin_
     assert footprint_kernels(Mode("tiny", (-0.01,) * 3, (0.01,) * 3), 0.1, 4).sum(axis=(1, 2)).tolist() == [1] * 4
+
+
+def test_a_footprint_beyond_the_kernel_bound_is_refused_before_anything_is_allocated():
+    from sre.layers import MAX_FOOTPRINT_CELLS, footprint_half_width
+
+    reach = (MAX_FOOTPRINT_CELLS - 2.5) * 0.1                     # [m]: just inside the bound
+    fits = Mode("fits", (-reach, -0.1, 0.0), (reach, 0.1, 1.0))
+    h = footprint_half_width(fits, 0.1)
+    assert h == MAX_FOOTPRINT_CELLS - 1
+    assert footprint_kernels(fits, 0.1, 2).shape == (2, 2 * h + 1, 2 * h + 1)
+    with pytest.raises(InvalidParameterError, match="footprint reaches") as e:
+        footprint_kernels(fits, 0.1, 2, inflation=0.2)            # the inflation counts
+    assert e.value.field == "robot.modes"
+    huge = {"modes": [{"name": "x", "size": [8.3e-20, 6.27e16, 6.18e16]}]}      # a fuzzed request's robot
+    with pytest.raises(InvalidParameterError, match="footprint reaches 3.135e"):
+        sre.analyze(np.random.default_rng(0).uniform(-3, 3, (200, 3)), robot=huge, grid={"size": 4})
+    with pytest.raises(InvalidParameterError, match="footprint reaches"):
+        sre.TerrainMap(size=4, robot=huge)
+    with pytest.raises(InvalidParameterError, match="cells of 0.01 m"):          # 2 m of body at 1 cm cells
+        sre.TerrainMap(size=4, resolution=0.01, robot=[{"name": "w", "size": [2.6, 0.5, 0.5]}])
 
 
 @pytest.mark.parametrize("shape", [(7, 9), (40, 31), (3, 2)])
