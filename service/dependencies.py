@@ -22,8 +22,8 @@ from .metrics import Metrics
 from .pool import WorkPool
 from .settings import Settings
 
-__all__ = ["get_settings", "app_settings", "get_pool", "get_metrics", "require_token", "SettingsDep", "PoolDep", "MetricsDep",
-           "CallerDep"]
+__all__ = ["get_settings", "app_settings", "get_pool", "get_metrics", "require_token", "SettingsDep", "PoolDep",
+           "MetricsDep", "CallerDep"]
 
 
 @lru_cache

@@ -49,8 +49,8 @@ def test_four_times_the_sustainable_rate_gives_only_200_and_429_with_bounded_lat
         gc.freeze()
         try:
             with running_server(workers=2, request_timeout_s=30) as s:   # queue: the default (1 for 2 workers)
-                rep = run_load(s.url, body, unloaded=10, concurrency=2, sustain_s=8.0, factor=4.0, overload_s=OVERLOAD_S,
-                               server_group=s.proc.pid)
+                rep = run_load(s.url, body, unloaded=10, concurrency=2, sustain_s=8.0, factor=4.0,
+                               overload_s=OVERLOAD_S, server_group=s.proc.pid)
         finally:
             gc.unfreeze()
         fig = rep.summary()
@@ -68,7 +68,8 @@ def test_four_times_the_sustainable_rate_gives_only_200_and_429_with_bounded_lat
                     "no latency measured here is the server's")
     pytest.fail("admitted or health latency out of bounds in every undisturbed run: " + "; ".join(
         f"{why or 'undisturbed'}: ratio {fig['admitted_p99_over_unloaded_p99']}, health p99 {fig['health_p99_ms']} ms, "
-        f"max {fig['health_max_ms']} ms, overload {fig['overload_seconds']} s of {OVERLOAD_S:.0f}" for why, fig in runs))
+        f"max {fig['health_max_ms']} ms, overload {fig['overload_seconds']} s of {OVERLOAD_S:.0f}"
+        for why, fig in runs))
 
 
 def _latency_bounded(fig: dict) -> bool:
