@@ -114,7 +114,9 @@ class LoopbackClient:
                     try:
                         data = await conn.reader.read(65536)
                     except ConnectionError as exc:
-                        raise (exc if answered else _NoAnswer(str(exc))) from exc
+                        if answered:
+                            raise
+                        raise _NoAnswer(str(exc)) from exc
                     if not data and not answered:
                         raise _NoAnswer("the server closed the connection without an answer")
                     h.receive_data(data)
