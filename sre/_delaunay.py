@@ -11,6 +11,10 @@ Expected O(n log n) and, unlike a radial sweep, insensitive to the input's struc
 lidar rings (circles of equally spaced directions) it does 3 flips per point where a port
 of mapbox's Delaunator sweep did about 15 (measured on a VLP-16 sweep: 0.45 against 0.76
 µs per point; qhull is about 8x slower still). The order is fixed, so results are reproducible.
+A triangle is one 64-byte block of vertices and neighbours, indexed unsigned (the comment at
+:func:`_next`; :mod:`sre._numba`): the same triangles, in the same order, as the two-array
+layout they replaced, in 72-75 % of its time (2026-12-21, alternated in one process: 20.3 ->
+14.7 ms for the 27k directions of the VLP-16 sweep, 38.8 -> 28.4 ms for its 48.7k centroids).
 
 Two threads (:func:`_triangulate_split`, for ``threads >= 2`` and at least
 :data:`SPLIT_MIN_POINTS` points): the points are split at the median x into A and B, and
@@ -55,11 +59,43 @@ __all__ = ["delaunay_2d"]
 _EPSILON = 2.0 ** -52
 
 
+# The triangulation is one int64 array ``tri`` of 8 slots per triangle (64 bytes, a cache line):
+# triangle t holds its vertices, counter-clockwise, at 8t, 8t+1, 8t+2 and at 8t+4+r the slot of the
+# twin of its edge r (the edge from vertex r to vertex r+1 mod 3; the twin runs the other way in the
+# neighbouring triangle; -1 while unset); slots 8t+3 and 8t+7 are unused. An edge is named by its
+# vertex slot e; its triangle's first slot is ``e & ~7``. A walk or a flip reads a triangle's
+# vertices and neighbours from one line instead of from two arrays (measured on the view-sphere
+# directions of a VLP-16 sweep: 7-15 % less time than vertices and twins in two arrays; the
+# unsigned indices of `_u` as much again).
+
 @numba.njit(cache=True, inline="always")
-def _link(halfedges: NDArray[np.int64], a: int, b: int) -> None:
-    halfedges[a] = b
+def _next(e: int) -> int:
+    """The slot of the edge after e in its triangle."""
+    r = e & 7
+    return (e - r) + (0 if r == 2 else r + 1)
+
+
+@numba.njit(cache=True, inline="always")
+def _prev(e: int) -> int:
+    """The slot of the edge before e in its triangle."""
+    r = e & 7
+    return (e - r) + (2 if r == 0 else r - 1)
+
+
+@numba.njit(cache=True, inline="always")
+def _u(i: int) -> np.uint64:
+    """An index as unsigned: numba then indexes without its negative-index wraparound (a compare
+    and a select at every access; on the two triangulations of a VLP-16 sweep about 15 % of
+    their time). Every index here is >= 0."""
+    return np.uint64(i)
+
+
+@numba.njit(cache=True, inline="always")
+def _link(tri: NDArray[np.int64], a: int, b: int) -> None:
+    """Make edges a and b twins (b = -1: a is on no other triangle yet)."""
+    tri[_u(a + 4)] = b
     if b != -1:
-        halfedges[b] = a
+        tri[_u(b + 4)] = a
 
 
 # --------------------------------------------------------------------------- incremental insertion (BRIO)
@@ -93,10 +129,10 @@ def _in_disk(c, a, b, t, d, inf):
     inserted on a hull edge then becomes a hull vertex).
     """
     if a != inf and b != inf and t != inf:
+        ax, ay, bx, by, tx, ty = c[_u(a), 0], c[_u(a), 1], c[_u(b), 0], c[_u(b), 1], c[_u(t), 0], c[_u(t), 1]
         if d != inf:
-            return _incircle(c[a, 0], c[a, 1], c[b, 0], c[b, 1], c[t, 0], c[t, 1], c[d, 0], c[d, 1]) > 0.0
-        return (_ccw(c[a, 0], c[a, 1], c[b, 0], c[b, 1], c[t, 0], c[t, 1]) == 0.0
-                and (c[t, 0] - c[a, 0]) * (c[t, 0] - c[b, 0]) + (c[t, 1] - c[a, 1]) * (c[t, 1] - c[b, 1]) < 0.0)
+            return _incircle(ax, ay, bx, by, tx, ty, c[_u(d), 0], c[_u(d), 1]) > 0.0
+        return _ccw(ax, ay, bx, by, tx, ty) == 0.0 and (tx - ax) * (tx - bx) + (ty - ay) * (ty - by) < 0.0
     if d == inf:
         return False
     if t == inf:  # infinite triangle (x, y, inf): the exterior of hull edge x -> y is on its left
@@ -108,12 +144,13 @@ def _in_disk(c, a, b, t, d, inf):
     else:
         x = t
         y = a
-    o = _ccw(c[x, 0], c[x, 1], c[y, 0], c[y, 1], c[d, 0], c[d, 1])
+    xx, xy, yx, yy, dx, dy = c[_u(x), 0], c[_u(x), 1], c[_u(y), 0], c[_u(y), 1], c[_u(d), 0], c[_u(d), 1]
+    o = _ccw(xx, xy, yx, yy, dx, dy)
     if o > 0.0:
         return True
     if o < 0.0:
         return False
-    return (c[d, 0] - c[x, 0]) * (c[d, 0] - c[y, 0]) + (c[d, 1] - c[x, 1]) * (c[d, 1] - c[y, 1]) < 0.0
+    return (dx - xx) * (dx - yx) + (dy - xy) * (dy - yy) < 0.0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -167,8 +204,8 @@ def _brio_order(c):
         n_rounds += 1
     rnd = np.empty(n, dtype=np.int64)
     for i in range(n):
-        cx = min(int((c[i, 0] - lo_x) * sx), g - 1)
-        cy = min(int((c[i, 1] - lo_y) * sy), g - 1)
+        cx = min(int((c[_u(i), 0] - lo_x) * sx), g - 1)
+        cy = min(int((c[_u(i), 1] - lo_y) * sy), g - 1)
         key[i] = rank[cy * g + cx]
         z = _mix(i)
         r = 0  # rounds from the end: 0 with probability 1/2, 1 with 1/4, ...
@@ -199,72 +236,72 @@ def _brio_order(c):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _is_infinite(tri: NDArray[np.int64], t: int, inf: int) -> bool:
-    return tri[3 * t] == inf or tri[3 * t + 1] == inf or tri[3 * t + 2] == inf
+def _is_infinite(tri: NDArray[np.int64], b0: int, inf: int) -> bool:
+    """Has the triangle whose first slot is b0 the infinite vertex?"""
+    return tri[_u(b0)] == inf or tri[_u(b0 + 1)] == inf or tri[_u(b0 + 2)] == inf
 
 
 @numba.njit(cache=True, nogil=True)
-def _locate(c: NDArray[np.float64], tri: NDArray[np.int64], he: NDArray[np.int64], inf: int, px: float, py: float,
-            t: int, max_steps: int) -> int:
-    """Triangle holding (px, py) by a visibility walk from triangle ``t``; -1 if the walk exceeds ``max_steps``.
+def _locate(c: NDArray[np.float64], tri: NDArray[np.int64], inf: int, px: float, py: float, b0: int,
+            max_steps: int) -> int:
+    """First slot of the triangle holding (px, py), by a visibility walk from the triangle at slot ``b0``.
 
-    An infinite triangle is returned when the point lies strictly beyond its hull edge (or
-    inside that edge): the point is outside the convex hull.
+    -1 if the walk exceeds ``max_steps``. An infinite triangle is returned when the point lies
+    strictly beyond its hull edge (or inside that edge): the point is outside the convex hull.
     """
     steps = 0
-    prev_t = -1
+    prev = -1
     while True:
         steps += 1
         if steps > max_steps:
             return -1
-        b0 = 3 * t
-        if _is_infinite(tri, t, inf):
+        if _is_infinite(tri, b0, inf):
             e = b0
             for r in range(3):  # its real edge x -> y
                 e = b0 + r
-                if tri[e] != inf and tri[b0 + (r + 1) % 3] != inf:
+                if tri[_u(e)] != inf and tri[_u(b0 + (r + 1) % 3)] != inf:
                     break
-            x = tri[e]
-            y = tri[e - e % 3 + (e + 1) % 3]
-            o = _ccw(c[x, 0], c[x, 1], c[y, 0], c[y, 1], px, py)
-            if o > 0.0 or (o == 0.0 and (px - c[x, 0]) * (px - c[y, 0]) + (py - c[x, 1]) * (py - c[y, 1]) < 0.0):
-                return t
-            prev_t = t
-            t = he[e] // 3
+            x = tri[_u(e)]
+            y = tri[_u(_next(e))]
+            xx, xy, yx, yy = c[_u(x), 0], c[_u(x), 1], c[_u(y), 0], c[_u(y), 1]
+            o = _ccw(xx, xy, yx, yy, px, py)
+            if o > 0.0 or (o == 0.0 and (px - xx) * (px - yx) + (py - xy) * (py - yy) < 0.0):
+                return b0
+            prev = b0
+            b0 = tri[_u(e + 4)] & ~7
             continue
         moved = False
         off = steps % 3
         for r in range(3):
             e = b0 + (r + off) % 3
-            u = tri[e]
-            v = tri[b0 + (r + off + 1) % 3]
-            if _ccw(c[u, 0], c[u, 1], c[v, 0], c[v, 1], px, py) < 0.0:
-                nxt = he[e] // 3
-                if nxt == prev_t and r < 2:
+            u = tri[_u(e)]
+            v = tri[_u(b0 + (r + off + 1) % 3)]
+            if _ccw(c[_u(u), 0], c[_u(u), 1], c[_u(v), 0], c[_u(v), 1], px, py) < 0.0:
+                nxt = tri[_u(e + 4)] & ~7
+                if nxt == prev and r < 2:
                     continue  # prefer another exit than the way we came
-                prev_t = t
-                t = nxt
+                prev = b0
+                b0 = nxt
                 moved = True
                 break
         if not moved:
-            return t
+            return b0
 
 
 @numba.njit(cache=True, nogil=True)
 def _incremental_structure(c: NDArray[np.float64]):
     """Delaunay triangulation of (N, 2) points closed by the infinite vertex N.
 
-    Returns (tri, he, nt, status): halfedge arrays (triangle t = slots 3t..3t+2, counter-
-    clockwise; ``he`` = twin slot), the triangle count, and the number of flips (>= 0), or
-    0 with nt = 0 when all points are collinear, or < 0 when a walk or the flips exceeded
-    their budget (only possible on near-degenerate input with floating-point predicates).
+    Returns (tri, nt, status): the triangles in the 8-slot layout above, their count, and the
+    number of flips (>= 0), or 0 with nt = 0 when all points are collinear, or < 0 when a walk
+    or the flips exceeded their budget (only possible on near-degenerate input with
+    floating-point predicates).
     """
     n = c.shape[0]
     inf = n
     tri = np.empty(0, dtype=np.int64)
-    he = np.empty(0, dtype=np.int64)
     if n < 3:
-        return tri, he, 0, 0
+        return tri, 0, 0
     order = _brio_order(c)
     # seed: first point, first distinct, first not collinear
     p0 = order[0]
@@ -273,28 +310,27 @@ def _incremental_structure(c: NDArray[np.float64]):
     for q in range(1, n):
         i = order[q]
         if p1 < 0:
-            if abs(c[i, 0] - c[p0, 0]) > _EPSILON or abs(c[i, 1] - c[p0, 1]) > _EPSILON:
+            if abs(c[_u(i), 0] - c[_u(p0), 0]) > _EPSILON or abs(c[_u(i), 1] - c[_u(p0), 1]) > _EPSILON:
                 p1 = i
-        elif _ccw(c[p0, 0], c[p0, 1], c[p1, 0], c[p1, 1], c[i, 0], c[i, 1]) != 0.0:
+        elif _ccw(c[_u(p0), 0], c[_u(p0), 1], c[_u(p1), 0], c[_u(p1), 1], c[_u(i), 0], c[_u(i), 1]) != 0.0:
             p2 = i
             break
     if p2 < 0:
-        return tri, he, 0, 0
-    if _ccw(c[p0, 0], c[p0, 1], c[p1, 0], c[p1, 1], c[p2, 0], c[p2, 1]) < 0.0:
+        return tri, 0, 0
+    if _ccw(c[_u(p0), 0], c[_u(p0), 1], c[_u(p1), 0], c[_u(p1), 1], c[_u(p2), 0], c[_u(p2), 1]) < 0.0:
         p1, p2 = p2, p1
     cap = 2 * n + 8
-    tri = np.empty(3 * cap, dtype=np.int64)
-    he = np.full(3 * cap, -1, dtype=np.int64)
-    tri[0] = p0; tri[1] = p1; tri[2] = p2  # noqa: E702
-    tri[3] = p1; tri[4] = p0; tri[5] = inf  # noqa: E702
-    tri[6] = p2; tri[7] = p1; tri[8] = inf  # noqa: E702
-    tri[9] = p0; tri[10] = p2; tri[11] = inf  # noqa: E702
-    _link(he, 0, 3)
-    _link(he, 1, 6)
-    _link(he, 2, 9)
-    _link(he, 4, 11)
-    _link(he, 7, 5)
-    _link(he, 10, 8)
+    tri = np.full(8 * cap, -1, dtype=np.int64)
+    tri[_u(0)] = p0; tri[_u(1)] = p1; tri[_u(2)] = p2  # noqa: E702
+    tri[_u(8)] = p1; tri[_u(9)] = p0; tri[_u(10)] = inf  # noqa: E702
+    tri[_u(16)] = p2; tri[_u(17)] = p1; tri[_u(18)] = inf  # noqa: E702
+    tri[_u(24)] = p0; tri[_u(25)] = p2; tri[_u(26)] = inf  # noqa: E702
+    _link(tri, 0, 8)
+    _link(tri, 1, 16)
+    _link(tri, 2, 24)
+    _link(tri, 9, 26)
+    _link(tri, 17, 10)
+    _link(tri, 25, 18)
     nt = 4
     stack = np.empty(1024, dtype=np.int64)
     last = 0
@@ -304,94 +340,92 @@ def _incremental_structure(c: NDArray[np.float64]):
         p = order[q]
         if p == p0 or p == p1 or p == p2:
             continue
-        px = c[p, 0]
-        py = c[p, 1]
-        t = _locate(c, tri, he, inf, px, py, last, max_steps)
-        if t < 0:
-            return tri, he, nt, -1
-        b0 = 3 * t
-        a = tri[b0]
-        b = tri[b0 + 1]
-        d_ = tri[b0 + 2]
+        px = c[_u(p), 0]
+        py = c[_u(p), 1]
+        b0 = _locate(c, tri, inf, px, py, last, max_steps)
+        if b0 < 0:
+            return tri, nt, -1
+        a = tri[_u(b0)]
+        b = tri[_u(b0 + 1)]
+        d_ = tri[_u(b0 + 2)]
         dup = False
         for v in (a, b, d_):
-            if v != inf and abs(c[v, 0] - px) <= _EPSILON and abs(c[v, 1] - py) <= _EPSILON:
+            if v != inf and abs(c[_u(v), 0] - px) <= _EPSILON and abs(c[_u(v), 1] - py) <= _EPSILON:
                 dup = True
         if dup:
             continue
-        # split t = (a, b, d_) into (a, b, p), (b, d_, p), (d_, a, p)
-        t1 = nt
-        t2 = nt + 1
+        # split (a, b, d_) into (a, b, p), (b, d_, p), (d_, a, p)
+        b1 = 8 * nt
+        b2 = b1 + 8
         nt += 2
-        h0 = he[b0]
-        h1 = he[b0 + 1]
-        h2 = he[b0 + 2]
-        tri[b0 + 2] = p
-        tri[3 * t1] = b; tri[3 * t1 + 1] = d_; tri[3 * t1 + 2] = p  # noqa: E702
-        tri[3 * t2] = d_; tri[3 * t2 + 1] = a; tri[3 * t2 + 2] = p  # noqa: E702
-        _link(he, b0, h0)
-        _link(he, 3 * t1, h1)
-        _link(he, 3 * t2, h2)
-        _link(he, b0 + 1, 3 * t1 + 2)
-        _link(he, b0 + 2, 3 * t2 + 1)
-        _link(he, 3 * t1 + 1, 3 * t2 + 2)
+        h0 = tri[_u(b0 + 4)]
+        h1 = tri[_u(b0 + 5)]
+        h2 = tri[_u(b0 + 6)]
+        tri[_u(b0 + 2)] = p
+        tri[_u(b1)] = b; tri[_u(b1 + 1)] = d_; tri[_u(b1 + 2)] = p  # noqa: E702
+        tri[_u(b2)] = d_; tri[_u(b2 + 1)] = a; tri[_u(b2 + 2)] = p  # noqa: E702
+        _link(tri, b0, h0)
+        _link(tri, b1, h1)
+        _link(tri, b2, h2)
+        _link(tri, b0 + 1, b1 + 2)
+        _link(tri, b0 + 2, b2 + 1)
+        _link(tri, b1 + 1, b2 + 2)
         # Lawson flips of the edges opposite p
         sp = 3
         stack[0] = b0
-        stack[1] = 3 * t1
-        stack[2] = 3 * t2
+        stack[1] = b1
+        stack[2] = b2
         while sp > 0:
             sp -= 1
             e = stack[sp]
-            f = he[e]
-            eb = e - e % 3
-            en = eb + (e + 1) % 3
-            ep = eb + (e + 2) % 3
-            fb = f - f % 3
-            fn = fb + (f + 1) % 3
-            fp = fb + (f + 2) % 3
-            u = tri[e]
-            v = tri[en]
-            w = tri[ep]
-            d = tri[fp]
+            f = tri[_u(e + 4)]
+            en = _next(e)
+            ep = _prev(e)
+            fn = _next(f)
+            fp = _prev(f)
+            u = tri[_u(e)]
+            v = tri[_u(en)]
+            w = tri[_u(ep)]
+            d = tri[_u(fp)]
             if not _in_disk(c, u, v, w, d, inf):
                 continue
             flips += 1
             if flips > 64 * n + 1024:
-                return tri, he, nt, -2
-            ten = he[en]
-            tep = he[ep]
-            tfn = he[fn]
-            tfp = he[fp]
-            tri[e] = d; tri[en] = w; tri[ep] = u  # noqa: E702
-            tri[f] = w; tri[fn] = d; tri[fp] = v  # noqa: E702
-            _link(he, e, f)
-            _link(he, en, tep)
-            _link(he, ep, tfn)
-            _link(he, fn, tfp)
-            _link(he, fp, ten)
+                return tri, nt, -2
+            ten = tri[_u(en + 4)]
+            tep = tri[_u(ep + 4)]
+            tfn = tri[_u(fn + 4)]
+            tfp = tri[_u(fp + 4)]
+            tri[_u(e)] = d; tri[_u(en)] = w; tri[_u(ep)] = u  # noqa: E702
+            tri[_u(f)] = w; tri[_u(fn)] = d; tri[_u(fp)] = v  # noqa: E702
+            _link(tri, e, f)
+            _link(tri, en, tep)
+            _link(tri, ep, tfn)
+            _link(tri, fn, tfp)
+            _link(tri, fp, ten)
             if sp + 2 > stack.shape[0]:
                 stack = np.concatenate((stack, np.empty(stack.shape[0], dtype=np.int64)))
             stack[sp] = ep
             stack[sp + 1] = fn
             sp += 2
-        last = t
-    return tri, he, nt, flips
+        last = b0
+    return tri, nt, flips
 
 
 @numba.njit(cache=True, nogil=True)
 def _real_triangles(tri: NDArray[np.int64], nt: int, inf: int) -> NDArray[np.int64]:
     m = 0
     for t in range(nt):
-        if not _is_infinite(tri, t, inf):
+        if not _is_infinite(tri, 8 * t, inf):
             m += 1
     out = np.empty((m, 3), dtype=np.int64)
     m = 0
     for t in range(nt):
-        if not _is_infinite(tri, t, inf):
-            out[m, 0] = tri[3 * t]
-            out[m, 1] = tri[3 * t + 1]
-            out[m, 2] = tri[3 * t + 2]
+        b0 = 8 * t
+        if not _is_infinite(tri, b0, inf):
+            out[m, 0] = tri[_u(b0)]
+            out[m, 1] = tri[_u(b0 + 1)]
+            out[m, 2] = tri[_u(b0 + 2)]
             m += 1
     return out
 
@@ -399,7 +433,7 @@ def _real_triangles(tri: NDArray[np.int64], nt: int, inf: int) -> NDArray[np.int
 @numba.njit(cache=True, nogil=True)
 def _triangulate_incremental(c: NDArray[np.float64]) -> tuple[NDArray[np.int64], int]:
     """Delaunay triangles (T, 3) of (N, 2) points by incremental insertion, and the flip count (< 0: failed)."""
-    tri, he, nt, status = _incremental_structure(c)
+    tri, nt, status = _incremental_structure(c)
     return _real_triangles(tri, nt, c.shape[0]), status
 
 
@@ -416,12 +450,12 @@ def _circle(c, gidx, a, b, d):
         i1, i2 = i2, i1
     if gidx[i0] > gidx[i1]:
         i0, i1 = i1, i0
-    ax = c[i0, 0]
-    ay = c[i0, 1]
-    bx = c[i1, 0] - ax
-    by = c[i1, 1] - ay
-    cx = c[i2, 0] - ax
-    cy = c[i2, 1] - ay
+    ax = c[_u(i0), 0]
+    ay = c[_u(i0), 1]
+    bx = c[_u(i1), 0] - ax
+    by = c[_u(i1), 1] - ay
+    cx = c[_u(i2), 0] - ax
+    cy = c[_u(i2), 1] - ay
     den = 2.0 * (bx * cy - by * cx)
     if den == 0.0:
         return 0.0, math.inf
@@ -437,7 +471,7 @@ def _half(c, gidx, m, side, tol):
     """DT of one half, then per triangle: safe (circumdisk strictly on its own side of x = m, by tol);
     per vertex: in S (a vertex of an unsafe or infinite triangle) and one incident triangle;
     and the safe triangles in global ids."""
-    tri, he, nt, status = _incremental_structure(c)
+    tri, nt, status = _incremental_structure(c)
     n = c.shape[0]
     inf = n
     safe = np.zeros(nt, dtype=np.bool_)
@@ -446,9 +480,9 @@ def _half(c, gidx, m, side, tol):
     n_safe = 0
     limit = m - tol if side < 0 else m + tol
     for t in range(nt):
-        a = tri[3 * t]
-        b = tri[3 * t + 1]
-        d = tri[3 * t + 2]
+        a = tri[_u(8 * t)]
+        b = tri[_u(8 * t + 1)]
+        d = tri[_u(8 * t + 2)]
         if a == inf or b == inf or d == inf:
             for v in (a, b, d):
                 if v != inf:
@@ -471,15 +505,15 @@ def _half(c, gidx, m, side, tol):
     k = 0
     for t in range(nt):
         if safe[t]:
-            out[k, 0] = gidx[tri[3 * t]]
-            out[k, 1] = gidx[tri[3 * t + 1]]
-            out[k, 2] = gidx[tri[3 * t + 2]]
+            out[k, 0] = gidx[tri[_u(8 * t)]]
+            out[k, 1] = gidx[tri[_u(8 * t + 1)]]
+            out[k, 2] = gidx[tri[_u(8 * t + 2)]]
             k += 1
-    return tri, he, nt, status, safe, in_s, vt, out
+    return tri, nt, status, safe, in_s, vt, out
 
 
 @numba.njit(cache=True, nogil=True)
-def _in_safe_half(c, g, tri, he, safe, vt, ga, gb, gd, px, py, max_steps):
+def _in_safe_half(c, g, tri, safe, vt, ga, gb, gd, px, py, max_steps):
     """(inside, ok): does (px, py) lie in a safe triangle of one half (rows ``g``, sorted global ids)?
 
     The walk starts at a triangle of the first of the global vertices ga, gb, gd in that half.
@@ -493,14 +527,14 @@ def _in_safe_half(c, g, tri, he, safe, vt, ga, gb, gd, px, py, max_steps):
             break
     if start < 0:
         return False, False
-    u = _locate(c, tri, he, g.shape[0], px, py, start, max_steps)
+    u = _locate(c, tri, g.shape[0], px, py, 8 * start, max_steps)
     if u < 0:
         return False, False
-    return (not _is_infinite(tri, u, g.shape[0])) and safe[u], True
+    return (not _is_infinite(tri, u, g.shape[0])) and safe[u >> 3], True
 
 
 @numba.njit(cache=True, nogil=True)
-def _stitch(c, cA, gA, triA, heA, safeA, vtA, cB, gB, triB, heB, safeB, vtB, gS, triS, ntS, m, tol):
+def _stitch(c, cA, gA, triA, safeA, vtA, cB, gB, triB, safeB, vtB, gS, triS, ntS, m, tol):
     """The triangles of DT(S) outside the safe region U (global ids), the hull size of DT(S), success.
 
     A DT(S) triangle whose circumdisk would be safe lies in U; any other is located by the
@@ -514,9 +548,9 @@ def _stitch(c, cA, gA, triA, heA, safeA, vtA, cB, gB, triB, heB, safeB, vtB, gS,
     hull = 0
     max_steps = 4 * (gA.shape[0] + gB.shape[0]) + 64
     for t in range(ntS):
-        a = triS[3 * t]
-        b = triS[3 * t + 1]
-        d = triS[3 * t + 2]
+        a = triS[_u(8 * t)]
+        b = triS[_u(8 * t + 1)]
+        d = triS[_u(8 * t + 2)]
         if a == nS or b == nS or d == nS:
             hull += 1
             continue
@@ -526,12 +560,12 @@ def _stitch(c, cA, gA, triA, heA, safeA, vtA, cB, gB, triB, heB, safeB, vtB, gS,
         ga = gS[a]
         gb = gS[b]
         gd = gS[d]
-        px = (c[ga, 0] + c[gb, 0] + c[gd, 0]) / 3.0
-        py = (c[ga, 1] + c[gb, 1] + c[gd, 1]) / 3.0
+        px = (c[_u(ga), 0] + c[_u(gb), 0] + c[_u(gd), 0]) / 3.0
+        py = (c[_u(ga), 1] + c[_u(gb), 1] + c[_u(gd), 1]) / 3.0
         if px < m:
-            inside, ok = _in_safe_half(cA, gA, triA, heA, safeA, vtA, ga, gb, gd, px, py, max_steps)
+            inside, ok = _in_safe_half(cA, gA, triA, safeA, vtA, ga, gb, gd, px, py, max_steps)
         else:
-            inside, ok = _in_safe_half(cB, gB, triB, heB, safeB, vtB, ga, gb, gd, px, py, max_steps)
+            inside, ok = _in_safe_half(cB, gB, triB, safeB, vtB, ga, gb, gd, px, py, max_steps)
         if not ok:
             return out[:0], 0, False
         if not inside:
@@ -561,17 +595,17 @@ def _triangulate_split(c: NDArray[np.float64]) -> NDArray[np.int64]:
     cB = np.ascontiguousarray(c[gB])
     th = threading.Thread(target=lambda: res.__setitem__("A", _half(cA, gA, m, -1, tol)), name="sre-delaunay")
     th.start()
-    triB, heB, ntB, stB, safeB, sB, vtB, outB = _half(cB, gB, m, 1, tol)
+    triB, ntB, stB, safeB, sB, vtB, outB = _half(cB, gB, m, 1, tol)
     th.join()
-    triA, heA, ntA, stA, safeA, sA, vtA, outA = res["A"]
+    triA, ntA, stA, safeA, sA, vtA, outA = res["A"]
     if stA < 0 or stB < 0 or ntA == 0 or ntB == 0:
         return _triangulate_any(c)
     gS = np.concatenate([gA[sA], gB[sB]])
     gS.sort()
-    triS, heS, ntS, stS = _incremental_structure(np.ascontiguousarray(c[gS]))
+    triS, ntS, stS = _incremental_structure(np.ascontiguousarray(c[gS]))
     if stS < 0:
         return _triangulate_any(c)
-    X, hull, ok = _stitch(c, cA, gA, triA, heA, safeA, vtA, cB, gB, triB, heB, safeB, vtB, gS, triS, ntS, m, tol)
+    X, hull, ok = _stitch(c, cA, gA, triA, safeA, vtA, cB, gB, triB, safeB, vtB, gS, triS, ntS, m, tol)
     # Euler: a triangulation of V points with H on the hull has 2V - 2 - H triangles; a gap or
     # an overlap between the parts (possible only at rounding-level ties) changes the count.
     n_used = int((vtA >= 0).sum() + (vtB >= 0).sum())

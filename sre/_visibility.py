@@ -127,7 +127,7 @@ def _counts_py(sorted_keys, u_sorted, r_sorted, key_t, u_t, r_t, chord, toleranc
                 mid = key_t[t] + (dx * span + dy) * span        # the three cubes dz = -1, 0, 1 are consecutive keys
                 lo = np.searchsorted(sorted_keys, mid - 1)
                 hi = np.searchsorted(sorted_keys, mid + 2)
-                for k in range(lo, hi):
+                for k in range(np.uint64(lo), np.uint64(hi)):  # unsigned: no negative-index wraparound
                     ex = u_sorted[k, 0] - tx
                     ey = u_sorted[k, 1] - ty
                     ez = u_sorted[k, 2] - tz

@@ -215,6 +215,21 @@ def score_ellipse(center: ArrayLike, semi_axes: ArrayLike, plane: ArrayLike, poi
                         z_ground=float(z_ground[0]))
 
 
+def _any_inside(points: NDArray[np.float64], centres: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """For each centre: is some point within distance 1 of it (the unit disc, boundary included)?
+
+    Coordinates already divided by the semi-axes, so the disc is the ellipse. The nearest
+    point decides (a k-d tree stops at it), rather than counting every point inside.
+    """
+    dist, nearest = cKDTree(points).query(centres, k=1, distance_upper_bound=np.nextafter(1.0, 2.0))
+    found = np.isfinite(dist)
+    inside = np.zeros(len(centres), dtype=bool)
+    # the squared distance as a ball query takes it, so that a point on the boundary decides alike
+    d2 = ((points[nearest[found]] - centres[found]) ** 2).sum(axis=1)
+    inside[found] = d2 <= 1.0
+    return inside
+
+
 def _place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
     _, b, c = mode.semi_axes
     _, y0, z0 = mode.center
@@ -226,14 +241,12 @@ def _place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
     scale = np.array([b, c])
     valid = np.ones(len(centres), dtype=bool)
     if len(pts):
-        inside = cKDTree(pts / scale).query_ball_point(centres / scale, 1.0, return_length=True)
-        valid &= inside == 0
+        valid &= ~_any_inside(pts / scale, centres / scale)
     if params.unknown_policy == "block":
         um, un = np.nonzero(plane.state == UNKNOWN)
         if len(um):
             unknown_centres = np.stack([plane.cell_y[un], plane.cell_z[um]], axis=1)
-            covered = cKDTree(unknown_centres / scale).query_ball_point(centres / scale, 1.0, return_length=True)
-            valid &= covered == 0
+            valid &= ~_any_inside(unknown_centres / scale, centres / scale)
         eps = 1e-9
         valid &= ((centres[:, 0] - b >= plane.y_min - eps) & (centres[:, 0] + b <= plane.y_max + eps)
                   & (centres[:, 1] - c >= plane.z_min - eps) & (centres[:, 1] + c <= plane.z_max + eps))

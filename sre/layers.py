@@ -596,10 +596,10 @@ def _erode_runs_py(cs, start, run_di, run_lo, run_hi, out):  # pragma: no cover 
             o[:] = True
             for q in range(start[k], start[k + 1]):
                 c = cs[i + run_di[q]]
-                a = run_lo[q]
-                b = run_hi[q] + 1
+                ca = c[run_lo[q]:]           # slices: the inner loop's indices are then >= 0 and need
+                cb = c[run_hi[q] + 1:]       # no negative-index wraparound, which stops vectorisation
                 for j in range(cols):
-                    o[j] = o[j] & (c[j + b] == c[j + a])
+                    o[j] = o[j] & (cb[j] == ca[j])
 
 
 @lru_cache(maxsize=1)
@@ -658,6 +658,11 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
     two_thirds = 2.0 / 3.0
     use_band = z0.shape[0] > 0
     want_xy = o_x.shape[0] > 0
+    # A face whose box lies inside the grid by this margin keeps all its samples (each lies in the
+    # face, up to rounding; without a band), so pass 1 need not place them one by one to count them.
+    margin = 1e-6 * r
+    in_x_lo, in_x_hi = ox + margin, ox + cols * r - margin
+    in_y_lo, in_y_hi = oy + margin, oy + rows * r - margin
     n = 0
     total = 0
     for t in range(nf):
@@ -665,6 +670,7 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
         if fill and kept[f] == 0:
             continue
         i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+        inside = False
         if not fill:
             bx0, bx1, bx2 = vertices[i0, 0], vertices[i1, 0], vertices[i2, 0]
             by0, by1, by2 = vertices[i0, 1], vertices[i1, 1], vertices[i2, 1]
@@ -673,6 +679,8 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
                 keys[f] = 0
                 kept[f] = 0
                 continue
+            inside = (not use_band and min(min(bx0, bx1), bx2) >= in_x_lo and max(max(bx0, bx1), bx2) <= in_x_hi
+                      and min(min(by0, by1), by2) >= in_y_lo and max(max(by0, by1), by2) <= in_y_hi)
         ax, ay, az = vertices[i0, 0], vertices[i0, 1], vertices[i0, 2]
         e0x, e0y, e0z = vertices[i1, 0] - ax, vertices[i1, 1] - ay, vertices[i1, 2] - az
         e1x, e1y, e1z = vertices[i2, 0] - ax, vertices[i2, 1] - ay, vertices[i2, 2] - az
@@ -704,14 +712,21 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
             ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0 = _sliver_grid(
                 ax, ay, az, e0x, e0y, e0z, e1x, e1y, e1z, spacing, kk)
         if ku > 0:
-            n = _sample_sliver(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, ox, oy, r, rows, cols,
-                               z0, band, use_band, fill, want_xy, total, f, o_cell, o_x, o_y, o_z, o_top, o_face,
-                               o_w)
+            if inside:                          # pass 1, inside the grid: all ku (kt + 1) samples are kept
+                n = ku * (kt + 1)
+            else:
+                n = _sample_sliver(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, ox, oy, r, rows,
+                                   cols, z0, band, use_band, fill, want_xy, total, f, o_cell, o_x, o_y, o_z, o_top,
+                                   o_face, o_w)
             if not fill:
                 kept[f] = n
             total += n
             continue
         nsub = 1 if kk == 0 else kk * kk
+        if inside:                              # pass 1 of a face inside the grid: every sample is kept
+            kept[f] = nsub
+            total += nsub
+            continue
         fk = float(max(kk, 1))
         wgt = ar / float(max(kk, 1) * max(kk, 1))
         rise_up = (zmax - mcz) / fk

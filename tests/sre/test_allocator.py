@@ -16,8 +16,11 @@ glibc = pytest.mark.skipif(_glibc() is None, reason="not glibc: mallopt(M_TOP_PA
 
 ARRAYS, KIB = 80, 100     # 8,000 KiB in arrays below glibc's mmap threshold: from the heap, as a stage's are
 
-# In a fresh interpreter, so that the heap holds nothing of earlier tests above the arrays (glibc
-# keeps the pad at the top of the heap only; the test suite's heap is anyone's).
+# Each setting in its own fresh interpreter, so that the heap holds nothing of earlier tests (or
+# of the other setting's cycles) above the arrays: glibc keeps the pad at the top of the heap
+# only, and ``malloc_trim`` returns the whole free pages of chunks below the top. Measuring both
+# settings in one interpreter, the second one's arrays could land below objects the first left
+# on the heap (2026-12-21, kernel 6.18, glibc 2.36: 375 faults a cycle with the pad instead of 0).
 _CYCLES = f"""
 import json, resource, sys
 import numpy as np
@@ -34,15 +37,16 @@ def faults_per_cycle(pad, cycles=6):
         counts.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
     return float(np.median(counts[1:]))
 
-print(json.dumps([faults_per_cycle(0), faults_per_cycle(int(sys.argv[1]))]))
+print(json.dumps(faults_per_cycle(int(sys.argv[1]))))
 """
 
 
 @glibc
 def test_a_kept_pad_is_reused_without_page_faults_and_none_is_not():
-    out = subprocess.run([sys.executable, "-c", _CYCLES, str(DEFAULT_PAD_BYTES)], capture_output=True, text=True,
-                         timeout=60, check=True, cwd=Path(__file__).resolve().parents[2])
-    without, kept = json.loads(out.stdout)
+    without, kept = (json.loads(subprocess.run([sys.executable, "-c", _CYCLES, str(pad)], capture_output=True,
+                                               text=True, timeout=60, check=True,
+                                               cwd=Path(__file__).resolve().parents[2]).stdout)
+                     for pad in (0, DEFAULT_PAD_BYTES))
     touched_pages = ARRAYS * KIB // 4
     assert without > 0.5 * touched_pages                 # returned each time, touched afresh
     assert kept < 0.05 * touched_pages

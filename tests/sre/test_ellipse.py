@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import sre
-from sre.ellipse import distance_to_ellipse, score_ellipse
+from sre.ellipse import _any_inside, distance_to_ellipse, score_ellipse
 from sre.errors import InvalidInputError
 
 WORKED_PLANE = (-1.78, 1.78, 0.06, 3.51)
@@ -58,6 +58,27 @@ def test_distance_to_ellipse_against_dense_sampling():
     np.testing.assert_allclose(distance_to_ellipse(q, b, c), brute, atol=1e-5)
     # And with the axes swapped (b > c).
     np.testing.assert_allclose(distance_to_ellipse(q[:, ::-1], c, b), brute, atol=1e-5)
+
+
+def test_a_placement_is_blocked_by_a_point_inside_or_on_its_ellipse():
+    # Scaled coordinates (the ellipse is the unit disc): a point on the boundary blocks it
+    # (Eq. 14's "inside" includes the boundary); one just outside does not.
+    centres = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [30.0, 0.0], [40.0, 0.0]])
+    pts = np.array([[0.5, 0.5],               # inside the first
+                    [11.0, 0.0],              # on the second's boundary
+                    [20.0, -1.0],             # on the third's
+                    [31.0 + 1e-9, 0.0],       # just outside the fourth
+                    [45.0, 0.0]])
+    assert _any_inside(pts, centres).tolist() == [True, True, True, False, False]
+    # Against counting the points of each unit ball (what the search did before), on random clouds.
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(3)
+    for n in (1, 40, 2000):
+        p = rng.uniform(-5, 5, size=(n, 2))
+        q = np.concatenate([rng.uniform(-5, 5, size=(300, 2)), p[:20] + [1.0, 0.0]])  # some exactly 1 away
+        counts = cKDTree(p).query_ball_point(q, 1.0, return_length=True)
+        assert np.array_equal(_any_inside(p, q), counts > 0)
 
 
 def test_bad_input():

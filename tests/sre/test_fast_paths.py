@@ -132,6 +132,20 @@ def test_face_roughness_kernel_equals_numpy_reference():
     assert (round(float(r[0]), 4), round(float(rp[0]), 4)) == (0.1867, 0.2451)
 
 
+@pytest.mark.parametrize("columns", [None, 1, 2, 4, 7])
+def test_radius_sum_of_any_number_of_value_columns(columns):
+    # Three columns per pass: fewer, more, and a 1-D array come back in their own shape and order.
+    from sre._neighbourhood import _kd_tree_sum
+
+    rng = np.random.default_rng(columns or 0)
+    p = rng.uniform(0, 1, size=(2000, 3))
+    v = rng.normal(size=2000 if columns is None else (2000, columns))
+    got = radius_sum(p, v, 0.1)
+    assert got.shape == v.shape
+    ref = _kd_tree_sum(p, v.reshape(len(p), -1), 0.1).reshape(v.shape)
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+
+
 def test_radius_sum_far_apart_points_use_the_kd_tree_fallback(monkeypatch):
     import sre._neighbourhood as nb
 
