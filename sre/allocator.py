@@ -62,6 +62,10 @@ def retain_freed_memory(pad_bytes: int = DEFAULT_PAD_BYTES) -> bool:
 def release_freed_memory(keep_bytes: int = 0) -> bool:
     """Return freed memory to the system now, keeping `keep_bytes` [bytes] at the top of the heap.
 
+    glibc's ``malloc_trim`` also returns the whole free pages of chunks below the top (memory
+    freed beneath a block still in use), pad or not: how much of a job's freed memory stays
+    mapped therefore depends on the heap's layout.
+
     Returns True where some memory was released (glibc ``malloc_trim``), False otherwise.
     """
     lib = _glibc()

@@ -240,13 +240,14 @@ def _place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
     pts = plane.projected
     scale = np.array([b, c])
     valid = np.ones(len(centres), dtype=bool)
-    if len(pts):
-        valid &= ~_any_inside(pts / scale, centres / scale)
+    blocking = [pts]                      # a placement covers none of these (Eq. 14; unknown cells)
     if params.unknown_policy == "block":
         um, un = np.nonzero(plane.state == UNKNOWN)
-        if len(um):
-            unknown_centres = np.stack([plane.cell_y[un], plane.cell_z[um]], axis=1)
-            valid &= ~_any_inside(unknown_centres / scale, centres / scale)
+        blocking.append(np.stack([plane.cell_y[un], plane.cell_z[um]], axis=1))
+    blocking = np.concatenate([np.reshape(q, (-1, 2)) for q in blocking])
+    if len(blocking):
+        valid &= ~_any_inside(blocking / scale, centres / scale)
+    if params.unknown_policy == "block":
         eps = 1e-9
         valid &= ((centres[:, 0] - b >= plane.y_min - eps) & (centres[:, 0] + b <= plane.y_max + eps)
                   & (centres[:, 1] - c >= plane.z_min - eps) & (centres[:, 1] + c <= plane.z_max + eps))

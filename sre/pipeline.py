@@ -240,7 +240,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         pts_w = transform_points(T_ws, pts_s)
         origin = T_ws[:3, 3].copy()
     with clock.stage("voxel"):
-        vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode)
+        vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode, p.implementation)
 
     def sensor_and_rule() -> tuple[SensorModel, Any]:
         # The sensor model (named, or estimated from the returns) and the mesh's edge rule with the

@@ -16,7 +16,8 @@ array([[0.2, 0.1, 0. ],
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from functools import lru_cache
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,7 +47,8 @@ def range_mask(points_sensor: NDArray[np.float64], r_min: float, r_max: float) -
 
 
 def voxel_filter(points: NDArray[np.float64], voxel_size: float,
-                 mode: Literal["centroid", "round"] = "centroid") -> VoxelResult:
+                 mode: Literal["centroid", "round"] = "centroid",
+                 implementation: Literal["fast", "reference"] = "fast") -> VoxelResult:
     """Down-sample a point cloud on a regular voxel grid.
 
     Parameters
@@ -58,6 +60,10 @@ def voxel_filter(points: NDArray[np.float64], voxel_size: float,
     mode : {'centroid', 'round'}
         'centroid': mean of the points in each voxel (default, SPEC §1);
         'round': the paper's Eq. 2, the lattice point.
+    implementation : {'fast', 'reference'}
+        'fast': the keys sorted and grouped in one numba pass; 'reference': ``np.unique``
+        and ``np.bincount``. The same result, bit for bit (each voxel's points are summed in
+        input order either way).
 
     Returns
     -------
@@ -77,6 +83,8 @@ def voxel_filter(points: NDArray[np.float64], voxel_size: float,
         raise InvalidInputError(f"`voxel_size` must be > 0 m, got {voxel_size!r}", field="voxel_size")
     if mode not in ("centroid", "round"):
         raise InvalidInputError(f"`mode` must be 'centroid' or 'round', got {mode!r}", field="voxel_mode")
+    if implementation not in ("fast", "reference"):
+        raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
     if len(pts) == 0:
         raise EmptyCloudError("no point to voxel-filter", field="points")
     if not np.isfinite(pts).all():
@@ -88,6 +96,14 @@ def voxel_filter(points: NDArray[np.float64], voxel_size: float,
     if float(span[0]) * float(span[1]) * float(span[2]) >= 2.0 ** 62:
         raise InvalidInputError("the cloud spans too many voxels for this voxel size", field="voxel_size")
     key = (idx[:, 0] * span[1] + idx[:, 1]) * span[2] + idx[:, 2]
+    if implementation == "fast":
+        order = np.argsort(key, kind="stable")        # numpy's is faster than numba's here
+        rep, counts, inverse, distance = _group_kernel()(np.ascontiguousarray(pts), key, order,
+                                                         np.ascontiguousarray(lo, dtype=np.float64),
+                                                         np.asarray(span, dtype=np.int64), float(voxel_size),
+                                                         mode == "centroid")
+        return VoxelResult(points=rep, counts=counts, voxel_of_point=inverse.astype(np.intp, copy=False),
+                           distance=distance)
     ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
     if mode == "centroid":
@@ -103,3 +119,56 @@ def voxel_filter(points: NDArray[np.float64], voxel_size: float,
     distance = np.linalg.norm(pts - rep[inverse], axis=1)
     return VoxelResult(points=rep, counts=counts.astype(np.int64), voxel_of_point=inverse.astype(np.intp),
                        distance=distance)
+
+
+def _group_py(pts, key, order, lo, span, voxel_size, centroid):  # pragma: no cover - compiled by numba
+    """The voxels of the keys: (representatives sorted by key, counts, voxel of each point, distances).
+
+    ``order`` sorts the keys stably; one pass per voxel then sums its points in input order, as
+    ``np.bincount`` sums them, so the centroids equal the reference's.
+    """
+    n = key.shape[0]
+    m = 0
+    for t in range(n):
+        if t == 0 or key[order[t]] != key[order[t - 1]]:
+            m += 1
+    rep = np.zeros((m, 3))
+    counts = np.zeros(m, dtype=np.int64)
+    inverse = np.empty(n, dtype=np.int64)
+    g = -1
+    for t in range(n):
+        i = order[t]
+        if t == 0 or key[i] != key[order[t - 1]]:
+            g += 1
+            if not centroid:
+                k = key[i]
+                iz = k % span[2]
+                iy = (k // span[2]) % span[1]
+                ix = k // (span[2] * span[1])
+                rep[g, 0] = (ix + lo[0]) * voxel_size
+                rep[g, 1] = (iy + lo[1]) * voxel_size
+                rep[g, 2] = (iz + lo[2]) * voxel_size
+        inverse[i] = g
+        counts[g] += 1
+        if centroid:
+            for q in range(3):
+                rep[g, q] += pts[i, q]
+    if centroid:
+        for g in range(m):
+            for q in range(3):
+                rep[g, q] /= counts[g]
+    distance = np.empty(n)
+    for i in range(n):
+        g = inverse[i]
+        dx = pts[i, 0] - rep[g, 0]
+        dy = pts[i, 1] - rep[g, 1]
+        dz = pts[i, 2] - rep[g, 2]
+        distance[i] = np.sqrt(dx * dx + dy * dy + dz * dz)
+    return rep, counts, inverse, distance
+
+
+@lru_cache(maxsize=1)
+def _group_kernel() -> Any:
+    from ._numba import numba  # compiled (or loaded from numba's cache) on first use
+
+    return numba.njit(cache=True, nogil=True)(_group_py)

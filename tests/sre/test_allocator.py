@@ -17,39 +17,46 @@ glibc = pytest.mark.skipif(_glibc() is None, reason="not glibc: mallopt(M_TOP_PA
 ARRAYS, KIB = 80, 100     # 8,000 KiB in arrays below glibc's mmap threshold: from the heap, as a stage's are
 
 # Each setting in its own fresh interpreter, so that the heap holds nothing of earlier tests (or
-# of the other setting's cycles) above the arrays: glibc keeps the pad at the top of the heap
-# only, and ``malloc_trim`` returns the whole free pages of chunks below the top. Measuring both
-# settings in one interpreter, the second one's arrays could land below objects the first left
-# on the heap (2026-12-21, kernel 6.18, glibc 2.36: 375 faults a cycle with the pad instead of 0).
+# of another setting's cycles) above the arrays. glibc keeps the pad at the top of the heap only,
+# and ``malloc_trim`` also returns the whole free pages of chunks *below* the top: how much of the
+# arrays a trim to the pad returns depends on where the interpreter's own allocations landed
+# (measured 2026-12-21, kernel 6.18, glibc 2.36: 0 faults a cycle in one build of the package,
+# 200-450 in the next, with the arrays unchanged). So the pad is tested without trims (freed memory
+# stays for the next allocation), and the trim by what it must do whatever the layout: trimmed to
+# nothing, the memory is returned even with a pad.
 _CYCLES = f"""
 import json, resource, sys
 import numpy as np
 from sre.allocator import release_freed_memory, retain_freed_memory
 
-def faults_per_cycle(pad, cycles=6):
+def faults_per_cycle(pad, trim, cycles=6):
     retain_freed_memory(pad)
     counts = []
     for _ in range(cycles + 1):
-        release_freed_memory(pad)                 # as the service's workers trim between jobs
+        if trim:
+            release_freed_memory(0)
         f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
         arrays = [np.ones({KIB} * 1024 // 8) for _ in range({ARRAYS})]     # every page written
         del arrays
         counts.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
     return float(np.median(counts[1:]))
 
-print(json.dumps(faults_per_cycle(int(sys.argv[1]))))
+print(json.dumps(faults_per_cycle(int(sys.argv[1]), sys.argv[2] == "trim")))
 """
+
+
+def _faults(pad: int, trim: bool) -> float:
+    out = subprocess.run([sys.executable, "-c", _CYCLES, str(pad), "trim" if trim else "keep"], capture_output=True,
+                         text=True, timeout=60, check=True, cwd=Path(__file__).resolve().parents[2])
+    return json.loads(out.stdout)
 
 
 @glibc
 def test_a_kept_pad_is_reused_without_page_faults_and_none_is_not():
-    without, kept = (json.loads(subprocess.run([sys.executable, "-c", _CYCLES, str(pad)], capture_output=True,
-                                               text=True, timeout=60, check=True,
-                                               cwd=Path(__file__).resolve().parents[2]).stdout)
-                     for pad in (0, DEFAULT_PAD_BYTES))
     touched_pages = ARRAYS * KIB // 4
-    assert without > 0.5 * touched_pages                 # returned each time, touched afresh
-    assert kept < 0.05 * touched_pages
+    assert _faults(0, trim=False) > 0.4 * touched_pages               # returned at each free, touched afresh
+    assert _faults(DEFAULT_PAD_BYTES, trim=False) < 0.05 * touched_pages
+    assert _faults(DEFAULT_PAD_BYTES, trim=True) > 0.4 * touched_pages  # a trim to nothing returns it all
 
 
 def test_the_pad_must_fit_the_c_int_mallopt_takes():

@@ -35,6 +35,23 @@ def test_uniform_points_round_distance_statistics(v):
     assert len(np.unique(np.round(r.points / v).astype(int), axis=0)) == len(r.points)
 
 
+@pytest.mark.parametrize("mode", ["centroid", "round"])
+def test_the_fast_path_equals_the_reference_bit_for_bit(mode):
+    rng = np.random.default_rng(11)
+    clouds = [rng.uniform(-3, 3, size=(20_000, 3)) * [1, 1, 0.2],             # several points per voxel
+              rng.normal(0, 5, size=(3_000, 3)) + [100.0, -40.0, 2.0],        # sparse, far from the origin
+              np.repeat(rng.uniform(-1, 1, size=(50, 3)), 7, axis=0),         # exact duplicates
+              np.array([[0.3, -0.2, 1.0]])]                                   # one point
+    for pts in clouds:
+        fast = voxel_filter(pts, 0.05, mode, "fast")
+        ref = voxel_filter(pts, 0.05, mode, "reference")
+        for name in ("points", "counts", "voxel_of_point", "distance"):
+            got, want = getattr(fast, name), getattr(ref, name)
+            assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), name
+    with pytest.raises(ValueError, match="implementation"):
+        voxel_filter(clouds[-1], 0.05, mode, "slow")
+
+
 def test_range_mask_counts_nonfinite_and_out_of_range():
     pts = np.array([[1.0, 0, 0], [np.nan, 0, 0], [0.01, 0, 0], [200.0, 0, 0], [np.inf, 1, 1]])
     finite, kept = range_mask(pts, 0.1, 100.0)
