@@ -237,7 +237,7 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
     v = np.asarray(values, dtype=np.float64)
     if v.ndim == 1:
         return radius_sum(p, v[:, None], radius)[:, 0]
-    if len(p) == 0:
+    if len(p) == 0 or v.shape[1] == 0:
         return np.zeros_like(v)
     lo, hi = _bounds(p)
     extent = np.floor((hi - lo) / radius) + 1

@@ -1,9 +1,11 @@
 """Range filter and voxel filter (SPEC §0-1, Eq. 2).
 
 Voxel (i, j, k) is centred on (i, j, k)·v (Eq. 2: ``round(p / v) * v``). Voxels are keyed
-by their integer indices packed into one int64, so one 1-D ``np.unique`` does the work
-(about 10x faster than ``np.unique(axis=0)``). A voxel's representative is the centroid
-of its points (``"centroid"``, default) or the lattice point (``"round"``, the paper's).
+by their integer indices packed into one int64, so one 1-D sort does the work (about 10x
+faster than ``np.unique(axis=0)``): the stably sorted keys are grouped in one numba pass
+(``np.unique`` and ``np.bincount`` remain as the reference, bit for bit the same). A voxel's
+representative is the centroid of its points (``"centroid"``, default) or the lattice point
+(``"round"``, the paper's).
 
 >>> r = voxel_filter(np.array([[0.1, 0.1, 0.0], [0.3, 0.1, 0.0], [1.7, 0.0, 0.0]]), voxel_size=1.0)
 >>> r.counts

@@ -132,7 +132,7 @@ def test_face_roughness_kernel_equals_numpy_reference():
     assert (round(float(r[0]), 4), round(float(rp[0]), 4)) == (0.1867, 0.2451)
 
 
-@pytest.mark.parametrize("columns", [None, 1, 2, 4, 7])
+@pytest.mark.parametrize("columns", [None, 0, 1, 2, 4, 7])
 def test_radius_sum_of_any_number_of_value_columns(columns):
     # Three columns per pass: fewer, more, and a 1-D array come back in their own shape and order.
     from sre._neighbourhood import _kd_tree_sum
