@@ -74,13 +74,16 @@ class Target:
                 "by": by}
 
 
+#: Performance round two's targets (issue 14) where it sets one, else the first round's (Kinect frame,
+#: service overhead). The first round's were 100 ms and 10x at 30k, 1 s at 260k, n^1.15, 1.5 GB at 1M.
 TARGETS = {
-    "t30k": Target("t30k", "30k sweep, analyze + all layers, median", 100.0, "ms"),
-    "peer30k": Target("peer30k", "30k sweep, peer meshing / ours", 10.0, "x", kind="min"),
-    "t260k": Target("t260k", "260k sweep, median", 1000.0, "ms"),
+    "t30k": Target("t30k", "30k sweep, analyze + all layers, median", 50.0, "ms"),
+    "peer30k": Target("peer30k", "30k sweep, peer meshing / ours", 15.0, "x", kind="min"),
+    "peer16k": Target("peer16k", "16k 32-ring sweep, peer meshing / ours", 10.0, "x", kind="min"),
+    "t260k": Target("t260k", "260k sweep, median", 600.0, "ms"),
     "tkinect": Target("tkinect", "Kinect frame, median", 1000.0, "ms"),
-    "exponent": Target("exponent", "growth exponent 10k..1M", 1.15, ""),
-    "mem1m": Target("mem1m", "peak memory at 1M points (RSS delta)", 1500.0, "MB"),
+    "exponent": Target("exponent", "growth exponent 10k..1M", 1.1, ""),
+    "mem1m": Target("mem1m", "peak memory at 1M points (RSS delta)", 1000.0, "MB"),
     "service": Target("service", "service overhead / compute, 30k sweep", 10.0, "%"),
 }
 

@@ -174,6 +174,14 @@ def planner_workload() -> Workload:
                     "down (a level one leaves no feasible cell in the grid)", _vlp16_pitched)
 
 
+def _ring32() -> PreparedInput:
+    from sre import scenes
+    # 32 rings over an HDL-32E's -30.67..10.67 deg, 500 azimuths (0.72 deg): 16,000 rays, the
+    # "16k-point 32-ring sweep" of issue 14's round-two targets.
+    return _scan_input(scenes.SpinningLidar(rings=32, fov_up_deg=10.67, fov_down_deg=-30.67, azimuth_step_deg=0.72,
+                                            noise_m=0.03, tilts_deg=(0.0,)), "32-ring, 32 x 500 rays")
+
+
 def _ring128() -> PreparedInput:
     from sre import scenes
     # 128 x 2034 = 260,352 rays (0.177 deg azimuth step) for "about 260k" returns.
@@ -198,6 +206,7 @@ def scaling_lidar(target_n: int):
 def synthetic_workloads() -> list[Workload]:
     return [
         Workload("vlp16_30k", "synthetic", "mixed scene in a room, VLP-16-like sweep (16 rings, 0.2 deg)", _vlp16),
+        Workload("ring32_16k", "synthetic", "mixed scene in a room, 32 rings -30.67..10.67 deg, 0.72 deg", _ring32),
         Workload("ring128_260k", "synthetic", "mixed scene in a room, 128 rings -25..15 deg, 0.177 deg", _ring128),
     ]
 

@@ -243,6 +243,10 @@ def _evaluate(workloads: list[dict[str, Any]], fits: dict[str, Any], service: di
     pm = _peer_median(v) if v else None
     ours = _median(v, cores) if v else None
     add("peer30k", pm / ours if pm and ours else None, "peer timed with all cores" if cores != "all" else "")
+    w16 = by.get("ring32_16k")
+    pm16 = _peer_median(w16) if w16 else None
+    ours16 = _median(w16, cores) if w16 else None
+    add("peer16k", pm16 / ours16 if pm16 and ours16 else None, "peer timed with all cores" if cores != "all" else "")
     r = by.get("ring128_260k")
     add("t260k", _median(r, cores) if r else None)
     kin = [(w["name"], _median(w, cores)) for w in workloads if w["name"].startswith("kinect_")]
@@ -277,11 +281,13 @@ def _mark(t: dict[str, Any]) -> str:
 
 
 def _row_targets(name: str, targets: list[dict[str, Any]]) -> str:
-    keys = {"vlp16_30k": ("t30k", "peer30k"), "ring128_260k": ("t260k",), "scale_1M": ("mem1m",)}
+    keys = {"vlp16_30k": ("t30k", "peer30k"), "ring32_16k": ("peer16k",), "ring128_260k": ("t260k",),
+            "scale_1M": ("mem1m",)}
     marks = []
     for t in targets:
         if t["key"] in keys.get(name, ()):
-            label = {"t30k": "<=100ms", "peer30k": "peer>=10x", "t260k": "<=1s", "mem1m": "<=1.5GB"}[t["key"]]
+            label = {"t30k": "<=50ms", "peer30k": "peer>=15x", "peer16k": "peer>=10x", "t260k": "<=600ms",
+                     "mem1m": "<=1GB"}[t["key"]]
             marks.append(f"{label} {_mark(t)}")
     return "; ".join(marks)
 
@@ -380,8 +386,8 @@ def render(result: dict[str, Any]) -> str:
         if f:
             t = TARGETS["exponent"].check(f["exponent"])
             lines.append(f"scaling [{_cores_label(cores)}]: wall ~ n^{f['exponent']:.2f} over {f['n_min']:.0f}.."
-                         f"{f['n_max']:.0f} points (R^2 {f['r2']:.3f}, {f['points']} sizes); target <= 1.15: "
-                         f"{_mark(t)}")
+                         f"{f['n_max']:.0f} points (R^2 {f['r2']:.3f}, {f['points']} sizes); "
+                         f"target <= {TARGETS['exponent'].limit:g}: {_mark(t)}")
             if f.get("local"):
                 lines.append("  local exponents: " + ", ".join(
                     f"{_short_n(x['n_from'])}->{_short_n(x['n_to'])} {x['exponent']:.2f}" for x in f["local"]))
