@@ -326,9 +326,8 @@ def gated_radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], q
     if extent[0] * extent[1] > _MAX_COLUMNS:
         return _kd_tree_gated_sum(p, v, q, np.asarray(reference, dtype=np.float64), radius, cos_gate, g)
     order, cell_start, cell_ijk, col_start, n_i, n_j = _bucket(p, lo, float(radius))
-    ps, vs = p[order], v[order]
-    xyz = [np.ascontiguousarray(ps[:, k]) for k in range(3)]
-    vv = [np.ascontiguousarray(vs[:, k]) for k in range(3)]
+    xyz = _sorted_columns(p, order, 0)
+    vv = _sorted_columns(np.ascontiguousarray(v), order, 0)
     qp = p[q]
     return _query_sum3(np.ascontiguousarray(qp[:, 0]), np.ascontiguousarray(qp[:, 1]), np.ascontiguousarray(qp[:, 2]),
                        np.ascontiguousarray(reference, dtype=np.float64), float(cos_gate), *xyz, *vv,

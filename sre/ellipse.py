@@ -244,13 +244,12 @@ def _place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
     if params.unknown_policy == "block":
         um, un = np.nonzero(plane.state == UNKNOWN)
         blocking.append(np.stack([plane.cell_y[un], plane.cell_z[um]], axis=1))
-    blocking = np.concatenate([np.reshape(q, (-1, 2)) for q in blocking])
-    if len(blocking):
-        valid &= ~_any_inside(blocking / scale, centres / scale)
-    if params.unknown_policy == "block":
         eps = 1e-9
         valid &= ((centres[:, 0] - b >= plane.y_min - eps) & (centres[:, 0] + b <= plane.y_max + eps)
                   & (centres[:, 1] - c >= plane.z_min - eps) & (centres[:, 1] + c <= plane.z_max + eps))
+    blocking = np.concatenate([np.reshape(q, (-1, 2)) for q in blocking])
+    if len(blocking):
+        valid &= ~_any_inside(blocking / scale, centres / scale)
     z_ground, has_ground = _ground_below(centres, b, c, pts, plane.z_min)
     G = (centres[:, 1] - c) - z_ground
     supported = has_ground & (G <= params.max_ground_gap + 1e-9)
