@@ -1,32 +1,44 @@
 """Fixed-radius neighbourhood sums (numba), the fast path of the §3 normal averaging.
 
 ``radius_sum(p, v, r)[i] = sum of v[j] over all j with |p_i - p_j| <= r`` (i itself
-included). Points are bucketed in cubic cells of edge r and sorted by cell key
-``(i * nj + j) * nk + k``, so the cells of one (i, j) column are consecutive and the
-3 x 3 x 3 neighbourhood of a cell is 9 contiguous runs of the sorted points (found by a
-binary search in each neighbouring column). The distance test is exact, so the result
-equals the k-d-tree pair sum of the reference path up to floating-point summation order.
-Each pair is tested once (a cell meets only the cells after it in key order: half the
-tests), on the calling thread with the GIL released: the pipeline runs it beside the
-centroid mesh. The inner loop over a run is vectorised (unsigned indices, :mod:`sre._numba`):
-measured 2026-12-21, old and new alternated in one process, the 260k sweep's 443k faces
-(about 110 neighbours each within 0.1 m, 72M pair tests) 505 -> 208 ms, the 30k sweep's
-48.7k faces 23.8 -> 14.2 ms; the sums agree with the old ones to 1e-15 (summation order).
+included). Points are bucketed in cubic cells of edge r (:func:`bucket_cells`: two counting
+sorts, by layer k then stably by (i, j) column, so the order is (column, k, input index)),
+so the cells of one (i, j) column are consecutive and the 3 x 3 x 3 neighbourhood of a cell
+is 9 contiguous runs of the sorted points (found by a binary search in each neighbouring
+column). The distance test is exact, so the result equals the k-d-tree pair sum of the
+reference path up to floating-point summation order. Each pair is tested once (a cell meets
+only the cells after it in key order: half the tests), on the calling thread with the GIL
+released: the pipeline runs it beside the centroid mesh. The inner loop over a run is
+vectorised (unsigned indices, :mod:`sre._numba`): measured 2026-12-21, old and new alternated
+in one process, the 260k sweep's 443k faces (about 110 neighbours each within 0.1 m, 72M pair
+tests) 505 -> 208 ms, the 30k sweep's 48.7k faces 23.8 -> 14.2 ms; the sums agree with the old
+ones to 1e-15 (summation order).
+
+``gated_radius_sum`` (the enlarged footprints of far faces) scans the same cells: a query at
+radius ``2^k r`` visits the cells within ``2^k`` of its own, so one bucketing serves every
+doubling level (:func:`sre.slope.smooth_normals` builds it once); it buckets again at its own
+radius only when there are so many queries that the scan would cost more (:data:`BLOCK_COST`).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ._numba import numba
 
-__all__ = ["radius_sum"]
+__all__ = ["Cells", "bucket_cells", "gated_radius_sum", "radius_sum", "unit_rows"]
 
 #: Largest (i, j) column table of the cell grid (two int64 arrays of this length).
 _MAX_COLUMNS = 16_000_000
+#: :func:`gated_radius_sum` scans the given finer cells while queries x (2m + 1)^2 columns <= this x points,
+#: else buckets the points again at its radius. Measured on the 16k sweep's 29k faces (2026-12-21): the scan
+#: costs the same at a ratio of about 3 (level 1) to 10 (level 3) and at most 15 % more up to 160, since
+#: the distance tests, not the columns, dominate.
+BLOCK_COST = 4.0
 
 
 def _kd_tree_sum(p: NDArray[np.float64], v: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
@@ -155,6 +167,29 @@ def _sorted_columns(a: NDArray[np.float64], order: NDArray[np.int64], first: int
 
 
 @numba.njit(cache=True, nogil=True)
+def _sorted_rows(a: NDArray[np.float64], order: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Rows ``order`` of (N, 3) ``a``: ``a[order]`` (numpy's gather of 3-wide rows is 5x slower)."""
+    out = np.empty((order.shape[0], 3))
+    for i in range(order.shape[0]):
+        o = order[i]
+        out[i, 0] = a[o, 0]
+        out[i, 1] = a[o, 1]
+        out[i, 2] = a[o, 2]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def unit_rows(acc: NDArray[np.float64], fallback: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rows of (N, 3) ``acc`` divided by their norms; ``fallback``'s row where the norm is 0 (or NaN)."""
+    out = np.empty_like(acc)
+    for i in range(acc.shape[0]):
+        norm = math.sqrt(acc[i, 0] * acc[i, 0] + acc[i, 1] * acc[i, 1] + acc[i, 2] * acc[i, 2])
+        for q in range(3):
+            out[i, q] = acc[i, q] / norm if norm > 0 else fallback[i, q]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def _bounds(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per-axis min and max of (N, 3) points (N >= 1)."""
     lo = p[0].copy()
@@ -171,9 +206,10 @@ def _bounds(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.flo
 
 @numba.njit(cache=True, nogil=True)
 def _bucket(p: NDArray[np.float64], lo: NDArray[np.float64], cell: float):
-    """Sort points by cell key (stable): counting sort by (i, j) column, then by k within a column.
+    """Sort points by cell key, stably: a counting sort by k, then a stable one by (i, j) column.
 
-    ``lo`` (3,) is the points' per-axis minimum (:func:`_bounds`), ``cell`` the cell edge [m].
+    ``lo`` (3,) is the points' per-axis minimum (:func:`_bounds`), ``cell`` the cell edge [m]. Two
+    counting passes, O(N + columns + layers): the order is (column, k, input index).
 
     Returns (order, cell_start, cell_ijk, col_start, n_i, n_j).
     """
@@ -186,69 +222,103 @@ def _bucket(p: NDArray[np.float64], lo: NDArray[np.float64], cell: float):
             ijk[t, q] = v
             if v + 1 > span[q]:
                 span[q] = v + 1
-    n_i, n_j = span[0], span[1]
-    col_count = np.zeros(n_i * n_j + 1, dtype=np.int64)
+    n_i, n_j, n_k = span[0], span[1], span[2]
+    fill = np.zeros(n_k + 1, dtype=np.int64)
     for t in range(n):
-        col_count[ijk[t, 0] * n_j + ijk[t, 1] + 1] += 1
-    point_col_start = np.cumsum(col_count)
-    fill = point_col_start[:-1].copy()
+        fill[ijk[t, 2] + 1] += 1
+    for c in range(n_k):
+        fill[c + 1] += fill[c]
+    by_k = np.empty(n, dtype=np.int64)
+    for t in range(n):
+        by_k[fill[ijk[t, 2]]] = t
+        fill[ijk[t, 2]] += 1
+    col_fill = np.zeros(n_i * n_j + 1, dtype=np.int64)
+    for t in range(n):
+        col_fill[ijk[t, 0] * n_j + ijk[t, 1] + 1] += 1
+    for c in range(n_i * n_j):
+        col_fill[c + 1] += col_fill[c]
     order = np.empty(n, dtype=np.int64)
-    for t in range(n):
+    for s in range(n):
+        t = by_k[s]
         col = ijk[t, 0] * n_j + ijk[t, 1]
-        order[fill[col]] = t
-        fill[col] += 1
-    kk = np.empty(n, dtype=np.int64)
-    for c in range(n_i * n_j):  # stable sort by k inside each column
-        a = point_col_start[c]
-        b = point_col_start[c + 1]
-        if b - a > 1:
-            for t in range(a, b):
-                kk[t] = ijk[order[t], 2]
-            seg = np.argsort(kk[a:b], kind="mergesort")
-            order[a:b] = order[a:b][seg]
+        order[col_fill[col]] = t
+        col_fill[col] += 1
     n_cells = 0
-    for t in range(n):
-        if t == 0 or ijk[order[t], 0] != ijk[order[t - 1], 0] or ijk[order[t], 1] != ijk[order[t - 1], 1] \
-                or ijk[order[t], 2] != ijk[order[t - 1], 2]:
+    for s in range(n):
+        t = order[s]
+        if s == 0 or ijk[t, 0] != ijk[order[s - 1], 0] or ijk[t, 1] != ijk[order[s - 1], 1] \
+                or ijk[t, 2] != ijk[order[s - 1], 2]:
             n_cells += 1
     cell_start = np.empty(n_cells + 1, dtype=np.int64)
     cell_ijk = np.empty((n_cells, 3), dtype=np.int64)
     col_start = np.zeros(n_i * n_j + 1, dtype=np.int64)  # first cell of each column
     c = -1
-    for t in range(n):
-        o = order[t]
-        if t == 0 or ijk[o, 0] != cell_ijk[c, 0] or ijk[o, 1] != cell_ijk[c, 1] or ijk[o, 2] != cell_ijk[c, 2]:
+    for s in range(n):
+        o = order[s]
+        if s == 0 or ijk[o, 0] != cell_ijk[c, 0] or ijk[o, 1] != cell_ijk[c, 1] or ijk[o, 2] != cell_ijk[c, 2]:
             c += 1
-            cell_start[c] = t
+            cell_start[c] = s
             for q in range(3):
                 cell_ijk[c, q] = ijk[o, q]
             col_start[ijk[o, 0] * n_j + ijk[o, 1] + 1] += 1
     cell_start[n_cells] = n
-    col_start = np.cumsum(col_start)
+    for c in range(n_i * n_j):
+        col_start[c + 1] += col_start[c]
     return order, cell_start, cell_ijk, col_start, n_i, n_j
 
 
-def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius: float) -> NDArray[np.float64]:
+class Cells(NamedTuple):
+    """Points bucketed in cubic cells of edge ``cell`` [m] and sorted by cell (:func:`_bucket`); ``x, y, z`` are
+    the sorted coordinates. Built once by :func:`bucket_cells` and shared by the sums over one point set."""
+
+    lo: NDArray[np.float64]
+    cell: float
+    order: NDArray[np.int64]
+    cell_start: NDArray[np.int64]
+    cell_ijk: NDArray[np.int64]
+    col_start: NDArray[np.int64]
+    n_i: int
+    n_j: int
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    z: NDArray[np.float64]
+
+
+def bucket_cells(points: NDArray[np.float64], cell: float) -> Cells | None:
+    """(N >= 1, 3) points in cells of edge ``cell`` [m]; None where the cell grid would exceed
+    :data:`_MAX_COLUMNS` columns or layers (a sparse cloud kilometres wide: the k-d tree does it instead)."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    lo, hi = _bounds(p)
+    extent = np.floor((hi - lo) / cell) + 1
+    if extent[0] * extent[1] > _MAX_COLUMNS or extent[2] > _MAX_COLUMNS:
+        return None
+    order, cell_start, cell_ijk, col_start, n_i, n_j = _bucket(p, lo, float(cell))
+    return Cells(lo, float(cell), order, cell_start, cell_ijk, col_start, int(n_i), int(n_j),
+                 *_sorted_columns(p, order, 0))
+
+
+def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius: float,
+               cells: Cells | None = None) -> NDArray[np.float64]:
     """Sum of ``values`` (N, k) over the points within ``radius`` [m] of each point (N, 3), itself included.
 
-    One thread, with the GIL released (the pipeline runs it beside the centroid mesh); deterministic.
+    ``cells``: these points' :func:`bucket_cells` at edge ``radius``, if already built. One thread, with the
+    GIL released (the pipeline runs it beside the centroid mesh); deterministic.
     """
     p = np.ascontiguousarray(points, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
     if v.ndim == 1:
-        return radius_sum(p, v[:, None], radius)[:, 0]
+        return radius_sum(p, v[:, None], radius, cells)[:, 0]
     if len(p) == 0 or v.shape[1] == 0:
         return np.zeros_like(v)
-    lo, hi = _bounds(p)
-    extent = np.floor((hi - lo) / radius) + 1
-    if extent[0] * extent[1] > _MAX_COLUMNS:  # a sparse cloud kilometres wide: k-d tree pairs instead
+    c = bucket_cells(p, radius) if cells is None else cells
+    if c is None:
         return _kd_tree_sum(p, v, radius)
-    order, cell_start, cell_ijk, col_start, n_i, n_j = _bucket(p, lo, float(radius))
-    xyz = _sorted_columns(p, order, 0)
+    if c.cell != radius:
+        raise ValueError(f"`cells` are {c.cell} m, the radius {radius} m")
     k = v.shape[1]
     v = np.ascontiguousarray(v)
-    parts = [_sum3(*xyz, *_sorted_columns(v, order, g), radius * radius, cell_start, cell_ijk, col_start, int(n_i),
-                   int(n_j), order) for g in range(0, k, 3)]  # three value columns per pass
+    parts = [_sum3(c.x, c.y, c.z, *_sorted_columns(v, c.order, g), radius * radius, c.cell_start, c.cell_ijk,
+                   c.col_start, c.n_i, c.n_j, c.order) for g in range(0, k, 3)]  # three value columns per pass
     return parts[0] if k == 3 else np.concatenate(parts, axis=1)[:, :k]
 
 
@@ -256,15 +326,15 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
 def _query_sum3(qx: NDArray[np.float64], qy: NDArray[np.float64], qz: NDArray[np.float64],
                 ref: NDArray[np.float64], cos_gate: float, x: NDArray[np.float64], y: NDArray[np.float64],
                 z: NDArray[np.float64], vx: NDArray[np.float64], vy: NDArray[np.float64], vz: NDArray[np.float64],
-                gate: NDArray[np.float64], lo: NDArray[np.float64], cell: float, cell_start: NDArray[np.int64],
-                cell_ijk: NDArray[np.int64], col_start: NDArray[np.int64], n_i: int,
+                gate: NDArray[np.float64], lo: NDArray[np.float64], cell: float, reach: int, r2: float,
+                cell_start: NDArray[np.int64], cell_ijk: NDArray[np.int64], col_start: NDArray[np.int64], n_i: int,
                 n_j: int) -> NDArray[np.float64]:
-    """For each query q: the sum of (vx, vy, vz)[j] over the sorted points j within ``cell`` of q whose gate
-    vector lies within the gate of ``ref[q]`` (``g_j . ref_q >= cos_gate * |g_j|``)."""
+    """For each query q: the sum of (vx, vy, vz)[j] over the sorted points j with |p_j - q|^2 <= ``r2`` whose
+    gate vector lies within the gate of ``ref[q]`` (``g_j . ref_q >= cos_gate * |g_j|``), searched in the
+    cells within ``reach`` cells of q's (reach >= sqrt(r2) / cell)."""
     nq = qx.shape[0]
     out = np.zeros((nq, 3))
     cell_k = np.ascontiguousarray(cell_ijk[:, 2])
-    r2 = cell * cell
     for q in range(nq):
         px = qx[q]
         py = qy[q]
@@ -272,23 +342,17 @@ def _query_sum3(qx: NDArray[np.float64], qy: NDArray[np.float64], qz: NDArray[np
         ci = np.int64(np.floor((px - lo[0]) / cell))
         cj = np.int64(np.floor((py - lo[1]) / cell))
         ck = np.int64(np.floor((pz - lo[2]) / cell))
+        j_lo = max(cj - reach, 0)
+        j_hi = min(cj + reach, n_j - 1)
         sx = 0.0
         sy = 0.0
         sz = 0.0
-        for ni in range(ci - 1, ci + 2):
-            if ni < 0 or ni >= n_i:
-                continue
-            for nj in range(cj - 1, cj + 2):
-                if nj < 0 or nj >= n_j:
+        for ni in range(max(ci - reach, 0), min(ci + reach + 1, n_i)):
+            # the columns (ni, j_lo .. j_hi) are consecutive: scan their cells, keep layers k within reach
+            for c in range(col_start[ni * n_j + j_lo], col_start[ni * n_j + j_hi + 1]):
+                if abs(cell_k[c] - ck) > reach:
                     continue
-                col = ni * n_j + nj
-                c0 = col_start[col]
-                c1 = col_start[col + 1]
-                if c1 <= c0:
-                    continue
-                first = _lower_bound_k(cell_k, c0, c1, ck - 1)
-                last = _lower_bound_k(cell_k, first, c1, ck + 2)
-                for j in range(np.uint64(cell_start[first]), np.uint64(cell_start[last])):  # unsigned: see _sum3
+                for j in range(np.uint64(cell_start[c]), np.uint64(cell_start[c + 1])):  # unsigned: see _sum3
                     dx = x[j] - px
                     dy = y[j] - py
                     dz = z[j] - pz
@@ -311,28 +375,34 @@ def _query_sum3(qx: NDArray[np.float64], qy: NDArray[np.float64], qz: NDArray[np
 
 def gated_radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], queries: NDArray[np.int64],
                      reference: NDArray[np.float64], radius: float, cos_gate: float,
-                     gate: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+                     gate: NDArray[np.float64] | None = None, cells: Cells | None = None) -> NDArray[np.float64]:
     """For the rows ``queries`` of ``points`` (N, 3): the sum of the 3-vectors ``values`` (N, 3) over the
     points within ``radius`` [m] whose ``gate`` vector (N, 3; default ``values``) lies within the gate of
-    ``reference`` (Q, 3): ``g . ref >= cos_gate |g|``. One thread, GIL released; deterministic."""
+    ``reference`` (Q, 3): ``g . ref >= cos_gate |g|``.
+
+    ``cells``: these points' :func:`bucket_cells` at a smaller edge (the normal radius, for the enlarged
+    footprints of :func:`sre.slope.smooth_normals`). A query then scans the (2m + 1)^2 columns of cells within
+    m = ceil(radius / edge) of its own, which for few queries costs less than bucketing all points again at
+    edge ``radius`` (done otherwise: :data:`BLOCK_COST`). One thread, GIL released; deterministic.
+    """
     p = np.ascontiguousarray(points, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
     g = v if gate is None else np.asarray(gate, dtype=np.float64)
     q = np.asarray(queries, dtype=np.int64)
     if len(q) == 0 or len(p) == 0:
         return np.zeros((len(q), 3))
-    lo, hi = _bounds(p)
-    extent = np.floor((hi - lo) / radius) + 1
-    if extent[0] * extent[1] > _MAX_COLUMNS:
+    reach = 1 if cells is None else max(1, math.ceil(radius / cells.cell))
+    if cells is None or len(q) * (2 * reach + 1) ** 2 > BLOCK_COST * len(p):
+        cells, reach = bucket_cells(p, radius), 1
+    if cells is None:
         return _kd_tree_gated_sum(p, v, q, np.asarray(reference, dtype=np.float64), radius, cos_gate, g)
-    order, cell_start, cell_ijk, col_start, n_i, n_j = _bucket(p, lo, float(radius))
-    xyz = _sorted_columns(p, order, 0)
-    vv = _sorted_columns(np.ascontiguousarray(v), order, 0)
+    c = cells
+    vv = _sorted_columns(np.ascontiguousarray(v), c.order, 0)
     qp = p[q]
     return _query_sum3(np.ascontiguousarray(qp[:, 0]), np.ascontiguousarray(qp[:, 1]), np.ascontiguousarray(qp[:, 2]),
-                       np.ascontiguousarray(reference, dtype=np.float64), float(cos_gate), *xyz, *vv,
-                       np.ascontiguousarray(g[order]), lo, float(radius), cell_start, cell_ijk, col_start, int(n_i),
-                       int(n_j))
+                       np.ascontiguousarray(reference, dtype=np.float64), float(cos_gate), c.x, c.y, c.z, *vv,
+                       _sorted_rows(np.ascontiguousarray(g), c.order), c.lo, c.cell, int(reach), float(radius) ** 2, c.cell_start,
+                       c.cell_ijk, c.col_start, c.n_i, c.n_j)
 
 
 def _kd_tree_gated_sum(p: NDArray[np.float64], v: NDArray[np.float64], q: NDArray[np.int64],

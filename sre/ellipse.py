@@ -44,7 +44,7 @@ from .params import Params
 from .plane import UNKNOWN, VirtualPlane
 from .robot import Mode, RobotProfile
 
-__all__ = ["EllipseScore", "Placement", "ModeResult", "score_ellipse", "place_modes", "distance_to_ellipse"]
+__all__ = ["EllipseScore", "Placement", "ModeResult", "score_ellipse", "place_mode", "place_modes", "distance_to_ellipse"]
 
 _BISECTION_STEPS = 64
 
@@ -230,7 +230,8 @@ def _any_inside(points: NDArray[np.float64], centres: NDArray[np.float64]) -> ND
     return inside
 
 
-def _place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
+def place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
+    """Search one mode's candidate placements on the plane (SPEC §7)."""
     _, b, c = mode.semi_axes
     _, y0, z0 = mode.center
     ground0 = mode.extents_min[2]
@@ -278,4 +279,4 @@ def _place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
 
 def place_modes(plane: VirtualPlane, robot: RobotProfile, params: Params) -> list[ModeResult]:
     """Search every mode's candidate placements on the plane (SPEC §7)."""
-    return [_place_mode(plane, mode, params) for mode in robot.modes]
+    return [place_mode(plane, mode, params) for mode in robot.modes]

@@ -17,7 +17,7 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .ellipse import ModeResult, place_modes
+from .ellipse import ModeResult, place_mode
 from .errors import EmptyCloudError, InvalidInputError
 from .mesh import Mesh, view_sphere_mesh_geometry
 from .params import Params
@@ -156,12 +156,15 @@ class _Once:
 class _Clock:
     def __init__(self) -> None:
         self.ms: dict[str, float] = {}
+        self._lock = threading.Lock()  # two threads may add to one stage (the modes)
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
         t0 = time.perf_counter()
         yield
-        self.ms[name] = self.ms.get(name, 0.0) + (time.perf_counter() - t0) * 1e3
+        dt = (time.perf_counter() - t0) * 1e3
+        with self._lock:
+            self.ms[name] = self.ms.get(name, 0.0) + dt
 
 
 def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, direction: float | None = None,
@@ -251,13 +254,16 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
                 return model, None
             return model, edge_rule_for(model, p, T_wb, T_ws).prepare(vox.points, origin)
 
-    def plane_and_modes() -> tuple[FieldOfView, VirtualPlane, list[ModeResult]]:
+    def plane_stage() -> tuple[FieldOfView, VirtualPlane]:
         with clock.stage("plane"):
             fov = fov_given if fov_given is not None else (
                 FieldOfView.from_returns(pts_s) if named is None else sensing.result()[0].field_of_view(pts_s))
-            plane = virtual_plane(vox.points, T_wh, T_ws, p, fov)
+            return fov, virtual_plane(vox.points, T_wh, T_ws, p, fov)
+
+    def mode_stage(mode: Any) -> ModeResult:
+        plane = planes.result()[1]
         with clock.stage("ellipse"):
-            return fov, plane, place_modes(plane, rob, p)
+            return place_mode(plane, mode, p)
 
     def centroid_mesh(centroid: NDArray[np.float64], c_rule: Any) -> Mesh:
         with clock.stage("roughness"):
@@ -269,15 +275,18 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     # The virtual plane and the ellipses need only the cloud, the centroid mesh only the face
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
     # most numpy / scipy work release the GIL), and the layers that need no roughness are
-    # rasterised while the centroid mesh is still being built. With threads >= 3 each mesh
-    # also triangulates two halves at once (the spare threads). threads 1 and 2 give identical
-    # results; >= 3 the same up to which of two equally valid diagonals is taken at exact ties.
-    # Each stage's time is its own wall time.
+    # rasterised while the centroid mesh is still being built. The worker takes the sensor
+    # model, the plane, the centroid mesh, then the modes' ellipse searches (each a _Once): the
+    # calling thread runs the searches itself while it would otherwise wait for the centroid
+    # mesh (a large sweep), and leaves them to the worker when the centroid mesh is done first.
+    # With threads >= 3 each mesh also triangulates two halves at once (the spare threads).
+    # threads 1 and 2 give identical results; >= 3 the same up to which of two equally valid
+    # diagonals is taken at exact ties. Each stage's time is its own wall time (the modes' summed).
     staged = None
     with (ThreadPoolExecutor(max_workers=p.threads - 1, thread_name_prefix="sre") if p.threads > 1
           else _InlineExecutor()) as pool:
         sensing = pool.submit(sensor_and_rule)
-        planes = pool.submit(plane_and_modes)
+        planes = pool.submit(plane_stage)
         with clock.stage("mesh"):
             mesh, geo = view_sphere_mesh_geometry(vox.points, origin, p.alpha_m, p.max_incidence_deg, p.implementation,
                                                   (p.face_area_limit, p.face_edge_limit, p.refine_rule),
@@ -288,6 +297,9 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         c_rule = _Once(lambda: None if edge_rule is None else edge_rule.for_centroids(mesh, origin).prepare(
             centroid, origin))
         c_meshes = pool.submit(centroid_mesh, centroid, c_rule)
+        searches = [_Once(lambda m=m: mode_stage(m)) for m in rob.modes]
+        for search in searches:
+            pool.submit(search)
         c_rule()
         with clock.stage("slope"):
             normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, p.normal_scale,
@@ -300,27 +312,32 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
                 support = SimpleNamespace(mesh=mesh, face_normal=normal, face_slope_deg=slope, face_area_m2=area,
                                           cloud_world=vox.points)
                 staged = prepare_layers(support, rob, spec, (float(T_wb[0, 3]), float(T_wb[1, 3])))
+        for search in searches:  # while the centroid mesh is still being built
+            if c_meshes.done():
+                break
+            search()
         c_mesh = c_meshes.result()
         with clock.stage("roughness"):
             rough, rough_paper = face_roughness(normal, c_mesh.faces, p.implementation)
-        fov, plane, modes = planes.result()
-        recommended = next((m.name for m in modes if m.feasible), None)
+        fov, plane = planes.result()
         result = Analysis(
             params=p, robot=rob, base_pose=T_wb, sensor_to_base=T_bs, sensor_pose=T_ws, heading=T_wh,
             direction=float(np.arctan2(T_wh[1, 0], T_wh[0, 0])), sensor_origin=origin, counts=counts, voxel=vox,
             mesh=mesh, face_normal_raw=normal_raw, face_normal=normal, face_area_m2=area, face_centroid=centroid,
             face_slope_deg=slope, centroid_mesh=c_mesh,
             centroid_vertex_face=np.arange(len(centroid), dtype=np.int64), face_roughness=rough,
-            face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=modes, recommended_mode=recommended,
-            sensor=model)
+            face_roughness_paper=rough_paper, fov=fov, plane=plane, modes=[], recommended_mode=None, sensor=model)
 
         def report() -> dict[str, Any]:
+            # The modes (the worker runs the searches the calling thread left) and the report need no
+            # layer: both come beside the roughness layers (the report on the timings so far; its
+            # timings are completed below).
+            result.modes = [search() for search in searches]
+            result.recommended_mode = next((m.name for m in result.modes if m.feasible), None)
+            result.timings_ms = dict(clock.ms)
             with clock.stage("report"):
                 return build_report(result)
 
-        # The report needs no layer: it is built beside the roughness layers (on the timings so far;
-        # its timings are completed below).
-        result.timings_ms = dict(clock.ms)
         reports = pool.submit(report)
         if staged is not None:
             with clock.stage("layers"):

@@ -67,16 +67,21 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
         return np.array(normals, dtype=np.float64, copy=True)
     weighted = normals * areas[:, None]
     if implementation == "fast":
-        from ._neighbourhood import gated_radius_sum as gated, radius_sum  # numba: compiled on first use
+        from ._neighbourhood import bucket_cells, gated_radius_sum, radius_sum, unit_rows  # numba: compiled on first use
 
-        acc = radius_sum(centroids, weighted, radius)
+        cells = bucket_cells(centroids, radius)  # shared by the plain and the enlarged neighbourhoods
+        acc = radius_sum(centroids, weighted, radius, cells)
+
+        def gated(*args):
+            return gated_radius_sum(*args, cells=cells)
     elif implementation == "reference":
         from ._neighbourhood import _kd_tree_gated_sum as gated, _kd_tree_sum
 
         acc = _kd_tree_sum(centroids, weighted, radius)
     else:
         raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
-    out = _unit(acc, normals)
+    unit = _unit if implementation == "reference" else unit_rows
+    out = unit(acc, normals)
     if scale > 0 and longest is not None and len(longest) and float(np.max(longest)) * scale > radius:
         longest = np.asarray(longest)
         longest = longest.max(axis=1) if longest.ndim == 2 else longest
@@ -87,11 +92,12 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
         for level in np.unique(k[k > 0]):
             rows = np.flatnonzero(k == level)
             part = gated(centroids, weighted, rows, base[rows], radius * 2.0 ** level, cos_gate, base)
-            out[rows] = _unit(part, base[rows])
+            out[rows] = unit(part, base[rows])
     return out
 
 
 def _unit(acc: NDArray[np.float64], fallback: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rows of ``acc`` over their norms, ``fallback``'s where 0 (numpy; the fast path's is ``unit_rows``)."""
     norm = np.linalg.norm(acc, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(norm[:, None] > 0, acc / norm[:, None], fallback)

@@ -77,3 +77,53 @@ def test_the_footprint_does_not_tilt_the_ground_towards_a_wall():
     normal = g.normal * np.sign(g.normal[:, 2:3] + g.normal[:, 0:1] * -1e-3)        # up, or towards -x (sensor)
     s = slope_deg(smooth_normals(g.centroid, normal, g.area, 0.1, "fast", 0.5, g.edges.max(axis=1)))
     assert np.all(s[: len(f)] < 0.5)
+
+
+@pytest.mark.parametrize("block_cost", [0.0, 1e9])
+def test_gated_sum_over_shared_finer_cells_equals_the_reference(monkeypatch, block_cost):
+    # The enlarged footprints scan the normal radius's cells (block_cost large) or bucket again (0): both
+    # must find the same neighbours as the k-d tree, for radii 2^k times the cell edge and between them.
+    import sre._neighbourhood as nb
+
+    monkeypatch.setattr(nb, "BLOCK_COST", block_cost)
+    rng = np.random.default_rng(8)
+    p = rng.uniform(-1.5, 1.5, (4000, 3)) * [1.0, 1.0, 0.3]
+    v = rng.normal(size=(4000, 3))
+    q = rng.choice(4000, 300, replace=False)
+    ref = rng.normal(size=(300, 3))
+    ref /= np.linalg.norm(ref, axis=1, keepdims=True)
+    cells = nb.bucket_cells(p, 0.1)
+    for radius in (0.1, 0.2, 0.4, 0.8, 0.33):
+        got = gated_radius_sum(p, v, q, ref, radius, 0.5, cells=cells)
+        np.testing.assert_allclose(got, _kd_tree_gated_sum(p, v, q, ref, radius, 0.5), atol=1e-12)
+        assert np.abs(got).max() > 0
+
+
+def test_cells_are_sorted_by_column_then_layer_then_input_order():
+    import sre._neighbourhood as nb
+
+    rng = np.random.default_rng(3)
+    p = np.round(rng.uniform(0, 1, (3000, 3)), 1) + 0.05  # many points per cell: ties keep the input order
+    c = nb.bucket_cells(p, 0.2)
+    ijk = np.floor((p - p.min(axis=0)) / 0.2).astype(np.int64)
+    want = np.lexsort((np.arange(len(p)), ijk[:, 2], ijk[:, 1], ijk[:, 0]))
+    np.testing.assert_array_equal(c.order, want)
+    np.testing.assert_array_equal(c.x, p[want, 0])
+    s = ijk[want]
+    starts = np.flatnonzero(np.r_[True, np.any(s[1:] != s[:-1], axis=1)])
+    np.testing.assert_array_equal(c.cell_start, np.r_[starts, len(p)])
+    np.testing.assert_array_equal(c.cell_ijk, s[starts])
+
+
+def test_unit_rows_equals_the_numpy_reference_bit_for_bit():
+    from sre._neighbourhood import unit_rows
+    from sre.slope import _unit
+
+    rng = np.random.default_rng(6)
+    a = rng.normal(size=(5000, 3)) * rng.uniform(0, 10, (5000, 1))
+    a[::7] = 0.0
+    a[3] = np.nan
+    f = rng.normal(size=a.shape)
+    got = unit_rows(a, f)
+    assert got.tobytes() == _unit(a, f).tobytes()
+    np.testing.assert_array_equal(got[::7], f[::7])  # a zero sum falls back
