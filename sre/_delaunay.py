@@ -576,23 +576,53 @@ def _stitch(c, cA, gA, triA, safeA, vtA, cB, gB, triB, safeB, vtB, gS, triS, ntS
     return out[:k], hull, True
 
 
+@numba.njit(cache=True, nogil=True)
+def _halves(c: NDArray[np.float64], m: float):
+    """Rows of (N, 2) ``c`` with x < m (A) and x >= m (B): their indices and coordinates, and the larger
+    side of the bounding box (one pass; numpy's ``ptp`` and fancy indexing took 5 ms at 48.7k points)."""
+    n = c.shape[0]
+    na = 0
+    lo0 = hi0 = c[0, 0]
+    lo1 = hi1 = c[0, 1]
+    for i in range(n):
+        if c[i, 0] < m:
+            na += 1
+        lo0 = min(lo0, c[i, 0])
+        hi0 = max(hi0, c[i, 0])
+        lo1 = min(lo1, c[i, 1])
+        hi1 = max(hi1, c[i, 1])
+    gA = np.empty(na, dtype=np.int64)
+    gB = np.empty(n - na, dtype=np.int64)
+    cA = np.empty((na, 2))
+    cB = np.empty((n - na, 2))
+    a = 0
+    b = 0
+    for i in range(n):
+        if c[i, 0] < m:
+            gA[a] = i
+            cA[a, 0] = c[i, 0]
+            cA[a, 1] = c[i, 1]
+            a += 1
+        else:
+            gB[b] = i
+            cB[b, 0] = c[i, 0]
+            cB[b, 1] = c[i, 1]
+            b += 1
+    return gA, gB, cA, cB, max(hi0 - lo0, hi1 - lo1)
+
+
 def _triangulate_split(c: NDArray[np.float64]) -> NDArray[np.int64]:
     """Delaunay triangles of (N, 2) points on two threads (see the module docstring).
 
     The same triangles as one thread in general position, in another order.
     """
     n = len(c)
-    x = c[:, 0]
-    m = float(np.partition(x, n // 2)[n // 2])
-    gA = np.flatnonzero(x < m)
-    gB = np.flatnonzero(x >= m)
+    m = float(np.partition(np.ascontiguousarray(c[:, 0]), n // 2)[n // 2])
+    gA, gB, cA, cB, span = _halves(c, m)
     if len(gA) < 3 or len(gB) < 3:
         return _triangulate_any(c)
-    span = float(np.ptp(c, axis=0).max())
     tol = 1e-9 * span
     res: dict[str, Any] = {}
-    cA = np.ascontiguousarray(c[gA])
-    cB = np.ascontiguousarray(c[gB])
     th = threading.Thread(target=lambda: res.__setitem__("A", _half(cA, gA, m, -1, tol)), name="sre-delaunay")
     th.start()
     triB, ntB, stB, safeB, sB, vtB, outB = _half(cB, gB, m, 1, tol)
