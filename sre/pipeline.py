@@ -166,6 +166,15 @@ class _Clock:
         with self._lock:
             self.ms[name] = self.ms.get(name, 0.0) + dt
 
+    def snapshot(self) -> dict[str, float]:
+        """A copy of the stage times so far (another thread may be adding one)."""
+        with self._lock:
+            return dict(self.ms)
+
+    def set(self, name: str, ms: float) -> None:
+        with self._lock:
+            self.ms[name] = ms
+
 
 def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, direction: float | None = None,
             robot: RobotProfile | Mapping[str, Any] | list[Any] | None = None,
@@ -334,7 +343,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
             # timings are completed below).
             result.modes = [search() for search in searches]
             result.recommended_mode = next((m.name for m in result.modes if m.feasible), None)
-            result.timings_ms = dict(clock.ms)
+            result.timings_ms = clock.snapshot()
             with clock.stage("report"):
                 return build_report(result)
 
@@ -343,7 +352,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
             with clock.stage("layers"):
                 lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper)
                 result.grid, result.layers, result.layer_terms = lr.grid, lr.layers, lr.terms
-        clock.ms["total"] = (time.perf_counter() - t_start) * 1e3
+        clock.set("total", (time.perf_counter() - t_start) * 1e3)
         result.report = reports.result()
     result.timings_ms = clock.ms
     result.report["timings_ms"] = {k: round(v, 3) for k, v in clock.ms.items()}
