@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Mapping
 
 import numpy as np
@@ -233,11 +234,19 @@ class TerrainMap:
         elev = np.where(known, lay["elevation"].astype(np.float64), np.nan)
         var = np.where(known, observation_variance(a.grid, elev, a.sensor_origin, p), np.nan)
         below_z = np.where(np.isfinite(state.elevation), state.elevation - p.ray_clear_margin, -np.inf)
-        below = rays_below(a.sensor_origin, a.cloud_world, tuple(a.grid["origin"]), self.spec.resolution,
-                           self.spec.shape, below_z.ravel(), p.ray_end_margin).reshape(self.spec.shape)
+        rays = (a.sensor_origin, a.cloud_world, tuple(a.grid["origin"]), self.spec.resolution, self.spec.shape,
+                below_z.ravel(), p.ray_end_margin)
         # Overhead content needs a line-of-sight test only where this scan does not see overhead itself.
         ask = np.isfinite(state.overhead_z) & np.isfinite(state.elevation) & ~(known & np.isfinite(lay["clearance"]))
-        through = self._seen_through(a, state, ask)
+        if p.threads > 1 and ask.any():   # the rays under surfaces (numba, GIL released) beside the lines of sight
+            with ThreadPoolExecutor(max_workers=1, thread_name_prefix="sre-rays") as pool:
+                below_f = pool.submit(rays_below, *rays)
+                through = self._seen_through(a, state, ask)
+                below = below_f.result()
+        else:
+            below = rays_below(*rays)
+            through = self._seen_through(a, state, ask)
+        below = below.reshape(self.spec.shape)
         surface = {n: lay[n] for n in _SURFACE_LAYERS}
         surface.update({n: terms[n] for n in ("relief", "rise")})
         return Observation(known=known, elevation=elev, variance=var,
@@ -253,6 +262,8 @@ class TerrainMap:
         in each update, and nearly all of them fail at the centre)."""
         out = np.zeros(self.spec.shape, dtype=bool)
         ii, jj = np.nonzero(ask)
+        if ii.size == 0:                # nothing overhead to look past (no ceiling remembered): no returns to hash
+            return out
         r = self.spec.resolution
         ox, oy = a.grid["origin"]
         quarter = 0.25 * r

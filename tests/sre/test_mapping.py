@@ -500,3 +500,24 @@ def test_seen_through_needs_the_centre_and_all_four_quarter_points():
     for pts, want in ((cloud[:3], True), (cloud, False)):
         a = SimpleNamespace(grid=m.grid, cloud_world=pts, sensor_origin=origin, params=P)
         assert bool(m._seen_through(a, state, ask)[i, j]) is want
+
+
+def test_threads_do_not_change_a_map_with_overhead_content(monkeypatch):
+    # With threads > 1 the rays under surfaces run beside the lines of sight to overhead content: the same map.
+    import sre.mapping.terrain_map as tm
+
+    side = []
+    real = tm.ThreadPoolExecutor
+    monkeypatch.setattr(tm, "ThreadPoolExecutor", lambda *a, **k: side.append(1) or real(*a, **k))
+    scene = scenes.table(height=2.0, size=(3.0, 3.0))          # a top above the sensor: overhead content
+    scan = scene.scan(MAP_LIDAR, seed=3, with_seen_area=False)
+    gone = scene.without("table_top", "table_legs").scan(MAP_LIDAR, seed=4, with_seen_area=False)
+    maps = {t: _map(params={"threads": t}) for t in (1, 2)}
+    for t, m in maps.items():
+        for k in range(4):
+            pose = scenes.pose_matrix((0.3 * k, 0.1 * k, 0.0), (0.0, 0.0, 0.2 * k))
+            m.update(scan.points, pose=pose, sensor_to_base=scan.sensor_to_base, stamp=float(k))
+        m.update(gone.points, pose=np.eye(4), sensor_to_base=gone.sensor_to_base, stamp=5.0)
+    one, two = (maps[t].to_state()["arrays"] for t in (1, 2))
+    assert np.isfinite(one["overhead_z"]).any() and side     # the rays ran on the side thread at least once
+    assert one.keys() == two.keys() and all(one[k].tobytes() == two[k].tobytes() for k in one)
