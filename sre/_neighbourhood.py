@@ -167,18 +167,6 @@ def _sorted_columns(a: NDArray[np.float64], order: NDArray[np.int64], first: int
 
 
 @numba.njit(cache=True, nogil=True)
-def _sorted_rows(a: NDArray[np.float64], order: NDArray[np.int64]) -> NDArray[np.float64]:
-    """Rows ``order`` of (N, 3) ``a``: ``a[order]`` (numpy's gather of 3-wide rows is 5x slower)."""
-    out = np.empty((order.shape[0], 3))
-    for i in range(order.shape[0]):
-        o = order[i]
-        out[i, 0] = a[o, 0]
-        out[i, 1] = a[o, 1]
-        out[i, 2] = a[o, 2]
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
 def unit_rows(acc: NDArray[np.float64], fallback: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rows of (N, 3) ``acc`` divided by their norms; ``fallback``'s row where the norm is 0 (or NaN)."""
     out = np.empty_like(acc)
@@ -326,7 +314,8 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
 def _query_sum3(qx: NDArray[np.float64], qy: NDArray[np.float64], qz: NDArray[np.float64],
                 ref: NDArray[np.float64], cos_gate: float, x: NDArray[np.float64], y: NDArray[np.float64],
                 z: NDArray[np.float64], vx: NDArray[np.float64], vy: NDArray[np.float64], vz: NDArray[np.float64],
-                gate: NDArray[np.float64], lo: NDArray[np.float64], cell: float, reach: int, r2: float,
+                gx: NDArray[np.float64], gy: NDArray[np.float64], gz: NDArray[np.float64], lo: NDArray[np.float64],
+                cell: float, reach: int, r2: float,
                 cell_start: NDArray[np.int64], cell_ijk: NDArray[np.int64], col_start: NDArray[np.int64], n_i: int,
                 n_j: int) -> NDArray[np.float64]:
     """For each query q: the sum of (vx, vy, vz)[j] over the sorted points j with |p_j - q|^2 <= ``r2`` whose
@@ -358,9 +347,9 @@ def _query_sum3(qx: NDArray[np.float64], qy: NDArray[np.float64], qz: NDArray[np
                     dz = z[j] - pz
                     if dx * dx + dy * dy + dz * dz > r2:
                         continue
-                    g0 = gate[j, 0]
-                    g1 = gate[j, 1]
-                    g2 = gate[j, 2]
+                    g0 = gx[j]
+                    g1 = gy[j]
+                    g2 = gz[j]
                     if g0 * ref[q, 0] + g1 * ref[q, 1] + g2 * ref[q, 2] < cos_gate * math.sqrt(g0 * g0 + g1 * g1
                                                                                                + g2 * g2):
                         continue
@@ -397,12 +386,12 @@ def gated_radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], q
     if cells is None:
         return _kd_tree_gated_sum(p, v, q, np.asarray(reference, dtype=np.float64), radius, cos_gate, g)
     c = cells
-    vv = _sorted_columns(np.ascontiguousarray(v), c.order, 0)
     qp = p[q]
     return _query_sum3(np.ascontiguousarray(qp[:, 0]), np.ascontiguousarray(qp[:, 1]), np.ascontiguousarray(qp[:, 2]),
-                       np.ascontiguousarray(reference, dtype=np.float64), float(cos_gate), c.x, c.y, c.z, *vv,
-                       _sorted_rows(np.ascontiguousarray(g), c.order), c.lo, c.cell, int(reach), float(radius) ** 2, c.cell_start,
-                       c.cell_ijk, c.col_start, c.n_i, c.n_j)
+                       np.ascontiguousarray(reference, dtype=np.float64), float(cos_gate), c.x, c.y, c.z,
+                       *_sorted_columns(np.ascontiguousarray(v), c.order, 0),
+                       *_sorted_columns(np.ascontiguousarray(g), c.order, 0), c.lo, c.cell, int(reach),
+                       float(radius) ** 2, c.cell_start, c.cell_ijk, c.col_start, c.n_i, c.n_j)
 
 
 def _kd_tree_gated_sum(p: NDArray[np.float64], v: NDArray[np.float64], q: NDArray[np.int64],

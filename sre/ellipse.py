@@ -44,7 +44,8 @@ from .params import Params
 from .plane import UNKNOWN, VirtualPlane
 from .robot import Mode, RobotProfile
 
-__all__ = ["EllipseScore", "Placement", "ModeResult", "score_ellipse", "place_mode", "place_modes", "distance_to_ellipse"]
+__all__ = ["EllipseScore", "Placement", "ModeResult", "score_ellipse", "place_mode", "place_modes",
+           "distance_to_ellipse"]
 
 _BISECTION_STEPS = 64
 

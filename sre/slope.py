@@ -67,7 +67,8 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
         return np.array(normals, dtype=np.float64, copy=True)
     weighted = normals * areas[:, None]
     if implementation == "fast":
-        from ._neighbourhood import bucket_cells, gated_radius_sum, radius_sum, unit_rows  # numba: compiled on first use
+        # numba: compiled on first use
+        from ._neighbourhood import bucket_cells, gated_radius_sum, radius_sum, unit_rows
 
         cells = bucket_cells(centroids, radius)  # shared by the plain and the enlarged neighbourhoods
         acc = radius_sum(centroids, weighted, radius, cells)
