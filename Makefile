@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml scripts/system-deps scripts/precompile.py
+$(STAMP): pyproject.toml scripts/system-deps scripts/precompile.py scripts/build_kernels.py
 	bash scripts/system-deps
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
@@ -34,7 +34,7 @@ bench: $(STAMP)
 	$(BIN)/python -m tests.bench $(BENCH_ARGS)
 
 clean:
-	rm -rf $(VENV) build *.egg-info demo-output
+	rm -rf $(VENV) build *.egg-info demo-output sre/_aot*.so sre/_aot_index.json
 
 # Build the container image and prove it (docker/README.md); root, ~5 min, installs Debian packages.
 .PHONY: container-test

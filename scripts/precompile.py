@@ -9,13 +9,72 @@ loads the caches (a couple of seconds). Every path a request can take is exercis
 analysis with and without a named sensor, on one and on two threads, a terrain-map update,
 A* and the replanner.
 
+It runs that workload on numba's JIT (``SRE_KERNELS=jit``) and records which kernels were
+called with which argument types; then, unless ``sre/_aot_index.json`` already holds every one
+for this checkout and machine, it builds them ahead of time (``scripts/build_kernels.py``, in a
+child process, a minute or two) so that a fresh process's first analysis does not import numba
+(:mod:`sre._numba`). Without a C compiler or Python's headers, or with ``SRE_BUILD_KERNELS=0``,
+it says so and leaves the JIT in use.
+
     python scripts/precompile.py
 """
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import subprocess
 import sys
+import sysconfig
+import tempfile
 import time
+from pathlib import Path
+
+os.environ["SRE_KERNELS"] = "jit"           # before sre is imported: warm numba's cache, record the calls
+os.environ["SRE_KERNELS_RECORD"] = "1"
+
+
+def _missing_toolchain() -> str | None:
+    """Why the ahead-of-time build cannot run here (None if it can)."""
+    if os.environ.get("SRE_BUILD_KERNELS", "1") == "0":
+        return "SRE_BUILD_KERNELS=0"
+    compiler = os.environ.get("CC", "cc").split()[0]
+    if shutil.which(compiler) is None:
+        return f"no C compiler ({compiler!r} not on PATH)"
+    include = sysconfig.get_paths().get("include", "")
+    if not (Path(include) / "Python.h").is_file():
+        return f"no Python headers ({include}/Python.h; Debian: python3-dev)"
+    return None
+
+
+def build_kernels(calls: set[tuple[str, tuple]]) -> str:
+    """Build the recorded calls ahead of time unless the current build already has them; say what happened."""
+    from sre import _numba as kn
+
+    try:
+        index = json.loads(kn.AOT_INDEX.read_text())
+    except (OSError, ValueError):
+        index = {}
+    identity = kn.build_identity()
+    have = {(name, kn._tuplify(key)) for name, entries in index.get("kernels", {}).items() for key, _ in entries}
+    if all(index.get(f) == v for f, v in identity.items()) and calls <= have:
+        return "ahead-of-time kernels up to date"
+    why = _missing_toolchain()
+    if why is not None:
+        return f"ahead-of-time kernels not built ({why}): numba's JIT is used, a first call pays its import"
+    with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
+        json.dump(sorted(calls, key=repr), f)
+    try:
+        env = {**os.environ, "SRE_KERNELS_NO_CACHE": "1"}
+        env.pop("SRE_KERNELS_RECORD", None)
+        script = Path(__file__).with_name("build_kernels.py")
+        run = subprocess.run([sys.executable, str(script), f.name], env=env, capture_output=True, text=True)
+    finally:
+        os.unlink(f.name)
+    if run.returncode != 0:
+        return f"ahead-of-time kernels NOT built (build_kernels exit {run.returncode}):\n{run.stderr[-3000:]}"
+    return run.stdout.strip()
 
 
 def main() -> int:
@@ -34,6 +93,11 @@ def main() -> int:
     for kw in ({}, {"sensor": "vlp16"}, {"sensor": "kinect_v1"}, {"params": {"threads": 1}},
                {"params": {"mesh_rule": "alpha", "alpha": 0.2}}):
         sre.analyze(points, sensor_to_base=mount, grid=grid, **kw)
+    rng = np.random.default_rng(0)              # clutter without rings: the paths a lidar sweep does not take
+    for n in (300, 2500):
+        cloud = rng.uniform(-10.0, 10.0, size=(n, 3))
+        cloud[: n // 3, 2] = rng.normal(-1.5, 0.05, n // 3)
+        sre.analyze(cloud, grid={"size": [8.0, 8.0], "resolution": 0.2, "yaw_bins": 4})
     m = sre.TerrainMap.from_spec(grid)
     for k in range(2):
         m.update(points, pose={"position": [0.1 * k, 0.0, 0.0], "rpy": [0.0, 0.0, 0.0]}, sensor_to_base=mount,
@@ -49,6 +113,9 @@ def main() -> int:
     replanner.update(m)
     solved.append(replanner.plan(start).solved)
     sys.stdout.write(f"precompile: numba kernels ready in {time.perf_counter() - t0:.1f} s (plans: {solved})\n")
+    from sre import _numba as kn
+
+    sys.stdout.write(f"precompile: {build_kernels(set(kn.JIT_CALLS))}\n")
     return 0 if all(solved) else 1
 
 

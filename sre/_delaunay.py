@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._numba import numba
+from ._numba import borrow, kernel, parallel_for
 
 __all__ = ["delaunay_2d"]
 
@@ -68,21 +68,21 @@ _EPSILON = 2.0 ** -52
 # directions of a VLP-16 sweep: 7-15 % less time than vertices and twins in two arrays; the
 # unsigned indices of `_u` as much again).
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _next(e: int) -> int:
     """The slot of the edge after e in its triangle."""
     r = e & 7
     return (e - r) + (0 if r == 2 else r + 1)
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _prev(e: int) -> int:
     """The slot of the edge before e in its triangle."""
     r = e & 7
     return (e - r) + (2 if r == 0 else r - 1)
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _u(i: int) -> np.uint64:
     """An index as unsigned: numba then indexes without its negative-index wraparound (a compare
     and a select at every access; on the two triangulations of a VLP-16 sweep about 15 % of
@@ -90,7 +90,7 @@ def _u(i: int) -> np.uint64:
     return np.uint64(i)
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _link(tri: NDArray[np.int64], a: int, b: int) -> None:
     """Make edges a and b twins (b = -1: a is on no other triangle yet)."""
     tri[_u(a + 4)] = b
@@ -100,12 +100,12 @@ def _link(tri: NDArray[np.int64], a: int, b: int) -> None:
 
 # --------------------------------------------------------------------------- incremental insertion (BRIO)
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _ccw(ax, ay, bx, by, cx, cy):
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _incircle(ax, ay, bx, by, cx, cy, dx, dy):
     adx = ax - dx
     ady = ay - dy
@@ -119,7 +119,7 @@ def _incircle(ax, ay, bx, by, cx, cy, dx, dy):
     return ad * (bdx * cdy - cdx * bdy) - bd * (adx * cdy - cdx * ady) + cd * (adx * bdy - bdx * ady)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@kernel(cache=True, nogil=True, inline="always")
 def _in_disk(c, a, b, t, d, inf):
     """Is point d strictly inside the circumdisk of the CCW triangle (a, b, t) across its edge a -> b?
 
@@ -153,7 +153,7 @@ def _in_disk(c, a, b, t, d, inf):
     return (dx - xx) * (dx - yx) + (dy - xy) * (dy - yy) < 0.0
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _mix(i):
     z = (np.uint64(i) + np.uint64(0x9E3779B97F4A7C15))
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
@@ -161,7 +161,7 @@ def _mix(i):
     return z ^ (z >> np.uint64(31))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _brio_order(c):
     """Biased randomised insertion order: rounds of about doubling size, each along a Hilbert curve."""
     n = c.shape[0]
@@ -235,13 +235,13 @@ def _brio_order(c):
     return order
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@kernel(cache=True, nogil=True, inline="always")
 def _is_infinite(tri: NDArray[np.int64], b0: int, inf: int) -> bool:
     """Has the triangle whose first slot is b0 the infinite vertex?"""
     return tri[_u(b0)] == inf or tri[_u(b0 + 1)] == inf or tri[_u(b0 + 2)] == inf
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _locate(c: NDArray[np.float64], tri: NDArray[np.int64], inf: int, px: float, py: float, b0: int,
             max_steps: int) -> int:
     """First slot of the triangle holding (px, py), by a visibility walk from the triangle at slot ``b0``.
@@ -288,7 +288,7 @@ def _locate(c: NDArray[np.float64], tri: NDArray[np.int64], inf: int, px: float,
             return b0
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _incremental_structure(c: NDArray[np.float64]):
     """Delaunay triangulation of (N, 2) points closed by the infinite vertex N.
 
@@ -412,7 +412,7 @@ def _incremental_structure(c: NDArray[np.float64]):
     return tri, nt, flips
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _real_triangles(tri: NDArray[np.int64], nt: int, inf: int) -> NDArray[np.int64]:
     m = 0
     for t in range(nt):
@@ -430,7 +430,7 @@ def _real_triangles(tri: NDArray[np.int64], nt: int, inf: int) -> NDArray[np.int
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _triangulate_incremental(c: NDArray[np.float64]) -> tuple[NDArray[np.int64], int]:
     """Delaunay triangles (T, 3) of (N, 2) points by incremental insertion, and the flip count (< 0: failed)."""
     tri, nt, status = _incremental_structure(c)
@@ -439,7 +439,7 @@ def _triangulate_incremental(c: NDArray[np.float64]) -> tuple[NDArray[np.int64],
 
 # --------------------------------------------------------------------------- two halves on two threads
 
-@numba.njit(cache=True, inline="always")
+@kernel(cache=True, inline="always")
 def _circle(c, gidx, a, b, d):
     """Circumcentre x and radius of triangle (a, b, d) (local rows of c), in the order of their global ids."""
     # sort the three by global index so every caller computes bit-identical values
@@ -466,7 +466,7 @@ def _circle(c, gidx, a, b, d):
     return ax + ux, math.sqrt(ux * ux + uy * uy)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _half(c, gidx, m, side, tol):
     """DT of one half, then per triangle: safe (circumdisk strictly on its own side of x = m, by tol);
     per vertex: in S (a vertex of an unsafe or infinite triangle) and one incident triangle;
@@ -512,7 +512,7 @@ def _half(c, gidx, m, side, tol):
     return tri, nt, status, safe, in_s, vt, out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _in_safe_half(c, g, tri, safe, vt, ga, gb, gd, px, py, max_steps):
     """(inside, ok): does (px, py) lie in a safe triangle of one half (rows ``g``, sorted global ids)?
 
@@ -533,7 +533,7 @@ def _in_safe_half(c, g, tri, safe, vt, ga, gb, gd, px, py, max_steps):
     return (not _is_infinite(tri, u, g.shape[0])) and safe[u >> 3], True
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _stitch(c, cA, gA, triA, safeA, vtA, cB, gB, triB, safeB, vtB, gS, triS, ntS, m, tol):
     """The triangles of DT(S) outside the safe region U (global ids), the hull size of DT(S), success.
 
@@ -576,7 +576,7 @@ def _stitch(c, cA, gA, triA, safeA, vtA, cB, gB, triB, safeB, vtB, gS, triS, ntS
     return out[:k], hull, True
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _halves(c: NDArray[np.float64], m: float):
     """Rows of (N, 2) ``c`` with x < m (A) and x >= m (B): their indices and coordinates, and the larger
     side of the bounding box (one pass; numpy's ``ptp`` and fancy indexing took 5 ms at 48.7k points)."""
@@ -714,7 +714,7 @@ def view_sphere_triangles(directions: NDArray[np.float64], threads: int = 1) -> 
     return tri if len(idx) == len(u) else idx[tri]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _column_means(u: NDArray[np.float64]) -> NDArray[np.float64]:
     m = np.zeros(3)
     for i in range(u.shape[0]):
@@ -723,7 +723,7 @@ def _column_means(u: NDArray[np.float64]) -> NDArray[np.float64]:
     return m / u.shape[0]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _max_dots(u: NDArray[np.float64], cand: NDArray[np.float64]) -> NDArray[np.float64]:
     """max_i u_i . c for each candidate direction c."""
     out = np.full(cand.shape[0], -np.inf)
@@ -735,7 +735,7 @@ def _max_dots(u: NDArray[np.float64], cand: NDArray[np.float64]) -> NDArray[np.f
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _stereographic(u: NDArray[np.float64], pole: NDArray[np.float64], e1: NDArray[np.float64],
                    e2: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Stereographic projection of unit vectors from ``pole`` onto the plane spanned by e1, e2.
@@ -756,7 +756,7 @@ def _stereographic(u: NDArray[np.float64], pole: NDArray[np.float64], e1: NDArra
     return plane[:m], idx[:m]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def unit_directions(points: NDArray[np.float64], origin: NDArray[np.float64], min_range: float = 1e-9
                     ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Unit vectors from ``origin`` to the points farther than ``min_range`` [m], and their rows."""
@@ -786,7 +786,7 @@ VX_COLUMNS = 8
 RP_STEPS2, RP_GROUND, RP_NOISE0, RP_NOISE2, RP_TAN0, RP_HEIGHT, RP_BAND_TOP, RP_TAN_EDGE = range(8)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@kernel(cache=True, nogil=True, inline="always")
 def _edge_ok(vx, rp, i, j) -> bool:
     """The range rule for the edge (i, j) (sre.mesh): neighbouring samples, and a range step a surface can give.
 
@@ -833,7 +833,7 @@ def _edge_ok(vx, rp, i, j) -> bool:
     return excess * excess <= t * t * chord2
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@kernel(cache=True, nogil=True, inline="always")
 def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal, area,
               centroid, edges, k, vx, rp) -> bool:
     """Test triangle t and, when kept, write it at row k of the outputs (``vx`` empty: no range rule)."""
@@ -920,28 +920,32 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
 _LIFT_BLOCK = 8192
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64], alpha: float,
-          cos_max_incidence: float, max_area: float, max_edge: float, rule: int, vx: NDArray[np.float64],
-          rp: NDArray[np.float64]):
+@kernel(cache=True, nogil=True)
+def _lift_blocks(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64], alpha: float,
+                 cos_max_incidence: float, max_area: float, max_edge: float, rule: int, vx: NDArray[np.float64],
+                 rp: NDArray[np.float64], faces: NDArray[np.int64], normal: NDArray[np.float64],
+                 area: NDArray[np.float64], centroid: NDArray[np.float64], edges: NDArray[np.float64],
+                 kept: NDArray[np.int64], lo: int, hi: int) -> None:
+    """Blocks [lo, hi) of :func:`_lift`: each writes its kept faces from its own first row, and their count."""
+    points, tri, origin, vx, rp = borrow(points), borrow(tri), borrow(origin), borrow(vx), borrow(rp)
+    faces, normal, area, centroid, edges = borrow(faces), borrow(normal), borrow(area), borrow(centroid), borrow(edges)
     n = tri.shape[0]
-    faces = np.empty((n, 3), dtype=np.int64)
-    normal = np.empty((n, 3))
-    area = np.empty(n)
-    centroid = np.empty((n, 3))
-    edges = np.empty((n, 3))
-    n_blocks = (n + _LIFT_BLOCK - 1) // _LIFT_BLOCK
-    kept = np.zeros(n_blocks + 1, dtype=np.int64)
-    for blk in numba.prange(n_blocks):  # each block writes its kept faces from its own first row
+    for blk in range(lo, hi):
         k = blk * _LIFT_BLOCK
         for t in range(blk * _LIFT_BLOCK, min(n, (blk + 1) * _LIFT_BLOCK)):
             if _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal,
                          area, centroid, edges, k, vx, rp):
                 k += 1
         kept[blk + 1] = k - blk * _LIFT_BLOCK
+
+
+@kernel(cache=True, nogil=True)
+def _lift_concatenate(faces: NDArray[np.int64], normal: NDArray[np.float64], area: NDArray[np.float64],
+                      centroid: NDArray[np.float64], edges: NDArray[np.float64], kept: NDArray[np.int64]) -> int:
+    """Move the blocks' kept faces together, in order; return their number."""
+    n_blocks = kept.shape[0] - 1
     for blk in range(n_blocks):
         kept[blk + 1] += kept[blk]
-    m = kept[n_blocks]
     # Concatenate the blocks in place, in order: a row only moves down (dst <= src), so copying
     # block by block, row by row, never overwrites a row not yet copied. No second set of
     # arrays: the largest mesh (the centroid mesh at 1M points) peaked here at twice its size.
@@ -955,6 +959,24 @@ def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[n
                 normal[dst, q] = normal[src + r, q]
                 centroid[dst, q] = centroid[src + r, q]
                 edges[dst, q] = edges[src + r, q]
+    return kept[n_blocks]
+
+
+def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64], alpha: float,
+          cos_max_incidence: float, max_area: float, max_edge: float, rule: int, vx: NDArray[np.float64],
+          rp: NDArray[np.float64]):
+    """Lift and filter the triangles in blocks of :data:`_LIFT_BLOCK` on the kernel threads, then concatenate."""
+    n = tri.shape[0]
+    faces = np.empty((n, 3), dtype=np.int64)
+    normal = np.empty((n, 3))
+    area = np.empty(n)
+    centroid = np.empty((n, 3))
+    edges = np.empty((n, 3))
+    n_blocks = (n + _LIFT_BLOCK - 1) // _LIFT_BLOCK
+    kept = np.zeros(n_blocks + 1, dtype=np.int64)
+    parallel_for(_lift_blocks, n_blocks, points, tri, origin, float(alpha), float(cos_max_incidence), float(max_area),
+                 float(max_edge), int(rule), vx, rp, faces, normal, area, centroid, edges, kept, grain=1)
+    m = _lift_concatenate(faces, normal, area, centroid, edges, kept)
     return faces[:m], normal[:m], area[:m], centroid[:m], edges[:m]
 
 
@@ -962,7 +984,6 @@ def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[n
 REFINE_RULES = {None: 0, "strict": 1, "paper": 2}
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
 def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], world_to_sensor: NDArray[np.float64],
                     ground_height: float, max_range: float, band_top: float, voxel: float, rings: NDArray[np.float64],
                     gaps: NDArray[np.float64], step: float, vertex_step: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -972,9 +993,21 @@ def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], wo
     [rad]: each vertex takes the gap of its nearest ring (nearest in sine) and ``step`` along azimuth;
     no rings: ``step`` both ways;
     ``vertex_step`` (N,) given: each vertex its own step both ways (the angles are then not needed: 0).
+    Rows on the kernel threads.
     """
-    n = points.shape[0]
-    out = np.empty((n, VX_COLUMNS))
+    out = np.empty((points.shape[0], VX_COLUMNS))
+    parallel_for(_edge_rule_rows, points.shape[0], points, origin, world_to_sensor, float(ground_height),
+                 float(max_range), float(band_top), float(voxel), rings, gaps, float(step), vertex_step, out,
+                 grain=8192)
+    return out
+
+
+@kernel(cache=True, nogil=True)
+def _edge_rule_rows(points: NDArray[np.float64], origin: NDArray[np.float64], world_to_sensor: NDArray[np.float64],
+                    ground_height: float, max_range: float, band_top: float, voxel: float, rings: NDArray[np.float64],
+                    gaps: NDArray[np.float64], step: float, vertex_step: NDArray[np.float64],
+                    out: NDArray[np.float64], row_lo: int, row_hi: int) -> None:
+    """Rows [row_lo, row_hi) of :func:`edge_rule_table`."""
     nr = rings.shape[0]
     own = vertex_step.shape[0] > 0
     inv_2v = 1.0 / (2.0 * voxel) if voxel > 0.0 else math.inf
@@ -982,7 +1015,7 @@ def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], wo
     inv_gaps = np.empty(nr)
     for q in range(nr):
         inv_gaps[q] = 1.0 / gaps[q] if gaps[q] > 0.0 else math.inf
-    for i in numba.prange(n):
+    for i in range(np.uint64(row_lo), np.uint64(row_hi)):
         dx = points[i, 0] - origin[0]
         dy = points[i, 1] - origin[1]
         dz = points[i, 2] - origin[2]
@@ -1028,16 +1061,23 @@ def edge_rule_table(points: NDArray[np.float64], origin: NDArray[np.float64], wo
             inv_de = inv_step
         out[i, VX_INV_STEP_AZ] = min(inv_step, inv_floor)
         out[i, VX_INV_STEP_EL] = min(inv_de, inv_floor)
-    return out
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
 def face_angular_size(points: NDArray[np.float64], faces: NDArray[np.int64],
                       origin: NDArray[np.float64]) -> NDArray[np.float64]:
     """(F,) the longest side of each face as seen from ``origin``: the chord of its vertices' unit vectors [rad]."""
-    n = points.shape[0]
-    u = np.empty((n, 3))
-    for i in numba.prange(n):
+    u = np.empty((points.shape[0], 3))
+    parallel_for(_unit_rows_from, points.shape[0], points, origin, u, grain=16384)
+    out = np.empty(faces.shape[0])
+    parallel_for(_longest_chord_rows, faces.shape[0], u, faces, out, grain=16384)
+    return out
+
+
+@kernel(cache=True, nogil=True)
+def _unit_rows_from(points: NDArray[np.float64], origin: NDArray[np.float64], u: NDArray[np.float64],
+                    lo: int, hi: int) -> None:
+    """Rows [lo, hi) of the unit vectors from ``origin`` to ``points`` (ranges floored at 1e-12 m)."""
+    for i in range(np.uint64(lo), np.uint64(hi)):
         dx = points[i, 0] - origin[0]
         dy = points[i, 1] - origin[1]
         dz = points[i, 2] - origin[2]
@@ -1045,8 +1085,13 @@ def face_angular_size(points: NDArray[np.float64], faces: NDArray[np.int64],
         u[i, 0] = dx * inv_r
         u[i, 1] = dy * inv_r
         u[i, 2] = dz * inv_r
-    out = np.empty(faces.shape[0])
-    for f in numba.prange(faces.shape[0]):
+
+
+@kernel(cache=True, nogil=True)
+def _longest_chord_rows(u: NDArray[np.float64], faces: NDArray[np.int64], out: NDArray[np.float64],
+                        lo: int, hi: int) -> None:
+    """Rows [lo, hi) of :func:`face_angular_size`."""
+    for f in range(np.uint64(lo), np.uint64(hi)):
         best = 0.0
         for e in range(3):
             a = faces[f, e]
@@ -1054,7 +1099,6 @@ def face_angular_size(points: NDArray[np.float64], faces: NDArray[np.int64],
             c = (u[a, 0] - u[b, 0]) ** 2 + (u[a, 1] - u[b, 1]) ** 2 + (u[a, 2] - u[b, 2]) ** 2
             best = max(best, c)
         out[f] = math.sqrt(best)
-    return out
 
 
 _NO_TABLE = np.empty((0, VX_COLUMNS))

@@ -11,19 +11,15 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from ._numba import numba
+from ._numba import kernel, parallel_for
 
 __all__ = ["face_roughness_kernel"]
 
 
-@numba.njit(cache=True, nogil=True, parallel=True)
-def face_roughness_kernel(n: NDArray[np.float64], faces: NDArray[np.int64]) -> tuple[NDArray[np.float64],
-                                                                                 NDArray[np.float64]]:
-    """(roughness, roughness_paper) of faces (G, 3) over unit vertex normals ``n`` (C, 3)."""
-    g = faces.shape[0]
-    rough = np.empty(g)
-    paper = np.empty(g)
-    for f in numba.prange(g):
+@kernel(cache=True, nogil=True)
+def _rows(n: NDArray[np.float64], faces: NDArray[np.int64], rough: NDArray[np.float64], paper: NDArray[np.float64],
+          lo: int, hi: int) -> None:
+    for f in range(np.uint64(lo), np.uint64(hi)):
         a = faces[f, 0]
         b = faces[f, 1]
         c = faces[f, 2]
@@ -33,4 +29,13 @@ def face_roughness_kernel(n: NDArray[np.float64], faces: NDArray[np.int64]) -> t
         rough[f] = ((1.0 - d0) / 2.0 + (1.0 - d1) / 2.0 + (1.0 - d2) / 2.0) / 3.0
         mean = (d0 + d1 + d2) / 3.0
         paper[f] = math.sqrt(((d0 - mean) ** 2 + (d1 - mean) ** 2 + (d2 - mean) ** 2) / 3.0)
+
+
+def face_roughness_kernel(n: NDArray[np.float64], faces: NDArray[np.int64]) -> tuple[NDArray[np.float64],
+                                                                                 NDArray[np.float64]]:
+    """(roughness, roughness_paper) of faces (G, 3) over unit vertex normals ``n`` (C, 3); rows on the kernel threads."""
+    g = faces.shape[0]
+    rough = np.empty(g)
+    paper = np.empty(g)
+    parallel_for(_rows, g, n, faces, rough, paper, grain=16384)
     return rough, paper

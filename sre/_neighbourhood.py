@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ._numba import numba
+from ._numba import kernel
 
 __all__ = ["Cells", "bucket_cells", "gated_radius_sum", "radius_sum", "unit_rows"]
 
@@ -54,7 +54,7 @@ def _kd_tree_sum(p: NDArray[np.float64], v: NDArray[np.float64], radius: float) 
     return acc
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@kernel(cache=True, nogil=True, inline="always")
 def _lower_bound_k(cell_k: NDArray[np.int64], lo: int, hi: int, k: int) -> int:
     """First index in [lo, hi) with cell_k >= k (cell_k ascending there)."""
     while lo < hi:
@@ -66,7 +66,7 @@ def _lower_bound_k(cell_k: NDArray[np.int64], lo: int, hi: int, k: int) -> int:
     return lo
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@kernel(cache=True, nogil=True, inline="always")
 def _add_run(cell_k: NDArray[np.int64], cell_start: NDArray[np.int64], col_start: NDArray[np.int64], col: int, ck: int,
              run_lo: NDArray[np.int64], run_hi: NDArray[np.int64], n_runs: int) -> int:
     """Append the points of cells k - 1 .. k + 1 of column ``col`` (one contiguous run) if any; new run count."""
@@ -84,7 +84,7 @@ def _add_run(cell_k: NDArray[np.int64], cell_start: NDArray[np.int64], col_start
 
 
 # 'reassoc' lets LLVM vectorise the three running sums; the distance test itself is exact.
-@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+@kernel(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def _sum3(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.float64], vx: NDArray[np.float64],
                 vy: NDArray[np.float64], vz: NDArray[np.float64], r2: float, cell_start: NDArray[np.int64],
                 cell_ijk: NDArray[np.int64], col_start: NDArray[np.int64], n_i: int, n_j: int,
@@ -154,7 +154,7 @@ def _sum3(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.float64]
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _sorted_columns(a: NDArray[np.float64], order: NDArray[np.int64], first: int
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Columns first .. first + 2 of (N, k) ``a`` in the row order ``order``, each contiguous (zeros past k)."""
@@ -166,7 +166,7 @@ def _sorted_columns(a: NDArray[np.float64], order: NDArray[np.int64], first: int
     return cols[0], cols[1], cols[2]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def unit_rows(acc: NDArray[np.float64], fallback: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rows of (N, 3) ``acc`` divided by their norms; ``fallback``'s row where the norm is 0 (or NaN)."""
     out = np.empty_like(acc)
@@ -177,7 +177,7 @@ def unit_rows(acc: NDArray[np.float64], fallback: NDArray[np.float64]) -> NDArra
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _bounds(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per-axis min and max of (N, 3) points (N >= 1)."""
     lo = p[0].copy()
@@ -192,7 +192,7 @@ def _bounds(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.flo
     return lo, hi
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _bucket(p: NDArray[np.float64], lo: NDArray[np.float64], cell: float):
     """Sort points by cell key, stably: a counting sort by k, then a stable one by (i, j) column.
 
@@ -310,7 +310,7 @@ def radius_sum(points: NDArray[np.float64], values: NDArray[np.float64], radius:
     return parts[0] if k == 3 else np.concatenate(parts, axis=1)[:, :k]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _query_sum3(qx: NDArray[np.float64], qy: NDArray[np.float64], qz: NDArray[np.float64],
                 ref: NDArray[np.float64], cos_gate: float, x: NDArray[np.float64], y: NDArray[np.float64],
                 z: NDArray[np.float64], vx: NDArray[np.float64], vy: NDArray[np.float64], vz: NDArray[np.float64],

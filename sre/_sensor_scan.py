@@ -11,12 +11,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ._numba import numba
+from ._numba import kernel
 
 __all__ = ["slice_gaps"]
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _slice_gaps(key_angle: NDArray[np.float64], sort_angle: NDArray[np.float64], width: float
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     n = key_angle.shape[0]
@@ -63,7 +63,7 @@ def slice_gaps(key_angle: NDArray[np.float64], sort_angle: NDArray[np.float64], 
                        np.ascontiguousarray(sort_angle, dtype=np.float64), float(width))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _band_medians(band: NDArray[np.int64], value: NDArray[np.float64], n_bands: int, min_count: int
                   ) -> NDArray[np.float64]:
     count = np.zeros(n_bands + 1, dtype=np.int64)
@@ -93,7 +93,7 @@ def band_medians(band: NDArray[np.int64], value: NDArray[np.float64], n_bands: i
                          int(n_bands), int(min_count))
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel(cache=True, nogil=True)
 def _longest_incident(d: NDArray[np.float64], tri: NDArray[np.int64]) -> NDArray[np.float64]:
     n = d.shape[0]
     u = np.empty((n, 3))

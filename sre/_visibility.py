@@ -12,11 +12,11 @@ the two are compared in ``tests/sre/test_visibility.py``.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from ._numba import kernel
 
 __all__ = ["cone_counts", "ConeCounter"]
 
@@ -95,9 +95,9 @@ class ConeCounter:
         if len(self.r_pts) == 0 or n_t == 0:
             return in_cone, nearer, farther, u_t
         if self.implementation == "fast":
-            _counts_kernel()(*self.sorted, _cube_keys(u_t, self.chord, self.span), np.ascontiguousarray(u_t),
-                             np.ascontiguousarray(r_t), float(self.chord), self.tolerance, self.span, in_cone, nearer,
-                             farther)
+            _counts_kernel(*self.sorted, _cube_keys(u_t, self.chord, self.span), np.ascontiguousarray(u_t),
+                           np.ascontiguousarray(r_t), float(self.chord), self.tolerance, self.span, in_cone, nearer,
+                           farther)
             return in_cone, nearer, farther, u_t
         owner, flat = _pairs_within(self.u_pts, u_t, self.chord)
         in_cone = np.bincount(owner, minlength=n_t).astype(np.int64)
@@ -142,11 +142,7 @@ def _counts_py(sorted_keys, u_sorted, r_sorted, key_t, u_t, r_t, chord, toleranc
         farther[t] = far
 
 
-@lru_cache(maxsize=1)
-def _counts_kernel() -> Any:
-    from ._numba import numba  # compiled (or loaded from numba's cache) on first use
-
-    return numba.njit(cache=True, nogil=True)(_counts_py)
+_counts_kernel = kernel(cache=True, nogil=True)(_counts_py)
 
 
 def _pairs_within(u_pts: NDArray[np.float64], u_t: NDArray[np.float64],

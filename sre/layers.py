@@ -122,6 +122,7 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._numba import kernel
 from .errors import InvalidInputError, InvalidParameterError
 from .robot import Mode, RobotProfile
 
@@ -553,7 +554,7 @@ def _erode(ok: NDArray[np.bool_], kernels: NDArray[np.bool_]) -> NDArray[np.bool
     cs = np.zeros((bad.shape[0], bad.shape[1] + 1), dtype=np.int32)
     np.cumsum(bad, axis=1, dtype=np.int32, out=cs[:, 1:])
     free = np.empty((n_uniq, rows, cols), dtype=np.bool_)
-    _run_eroder()(cs, start, run_di, run_lo, run_hi, free)
+    _run_eroder(cs, start, run_di, run_lo, run_hi, free)
     return free[inverse]
 
 
@@ -602,11 +603,7 @@ def _erode_runs_py(cs, start, run_di, run_lo, run_hi, out):  # pragma: no cover 
                     o[j] = o[j] & (cb[j] == ca[j])
 
 
-@lru_cache(maxsize=1)
-def _run_eroder() -> Any:
-    from ._numba import numba  # imported (and the kernel compiled, or loaded from numba's cache) on first use
-
-    return numba.njit(cache=True, nogil=True)(_erode_runs_py)
+_run_eroder = kernel(cache=True, nogil=True)(_erode_runs_py)
 
 
 def _erode_fft(ok: NDArray[np.bool_], kernels: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -853,14 +850,9 @@ def _sample_sliver_py(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, o
     return n
 
 
-@lru_cache(maxsize=1)
-def _sampler() -> Any:
-    from ._numba import numba  # imported (and the kernel compiled, or loaded from numba's cache) on first use
-
-    jit = numba.njit(cache=True, nogil=True)
-    globals()["_sliver_grid"] = jit(_sliver_grid_py)
-    globals()["_sample_sliver"] = jit(_sample_sliver_py)
-    return jit(_sample_cells_py)
+_sliver_grid = kernel(cache=True, nogil=True)(_sliver_grid_py)
+_sample_sliver = kernel(cache=True, nogil=True)(_sample_sliver_py)
+_sampler = kernel(cache=True, nogil=True)(_sample_cells_py)
 
 
 @dataclass(frozen=True, slots=True)
@@ -902,16 +894,15 @@ def _sample_cells(vertices: NDArray[np.float64], faces: NDArray[np.int64], spaci
     zz = np.empty(0) if z0 is None else np.ascontiguousarray(z0, dtype=np.float64)
     args = (v, f, a, float(spacing), float(origin[0]), float(origin[1]), float(r), int(rows), int(cols), zz,
             float(band))
-    kernel = _sampler()
     keys = np.zeros(f.shape[0], dtype=np.uint16)
     kept = np.zeros(f.shape[0], dtype=np.int32)                       # samples kept per face
     e_i, e_f = np.empty(0, dtype=np.int64), np.empty(0)
-    n = kernel(*args, e_i, keys, kept, False, e_i, e_f, e_f, e_f, e_f, e_i, e_f)
+    n = _sampler(*args, e_i, keys, kept, False, e_i, e_f, e_f, e_f, e_f, e_i, e_f)
     order = np.argsort(keys, kind="stable")
     cell, face = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     z, weight = np.empty(n), np.empty(n)
     x, y, top = (np.empty(n), np.empty(n), np.empty(n)) if with_xy else (e_f, e_f, e_f)
-    kernel(*args, order, keys, kept, True, cell, x, y, z, top, face, weight)
+    _sampler(*args, order, keys, kept, True, cell, x, y, z, top, face, weight)
     return _Samples(cell, x, y, z, top, face, weight)
 
 

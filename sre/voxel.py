@@ -18,12 +18,12 @@ array([[0.2, 0.1, 0. ],
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ._numba import kernel
 from .errors import EmptyCloudError, InvalidInputError
 
 __all__ = ["VoxelResult", "voxel_filter", "range_mask"]
@@ -100,10 +100,10 @@ def voxel_filter(points: NDArray[np.float64], voxel_size: float,
     key = (idx[:, 0] * span[1] + idx[:, 1]) * span[2] + idx[:, 2]
     if implementation == "fast":
         order = np.argsort(key, kind="stable")        # numpy's is faster than numba's here
-        rep, counts, inverse, distance = _group_kernel()(np.ascontiguousarray(pts), key, order,
-                                                         np.ascontiguousarray(lo, dtype=np.float64),
-                                                         np.asarray(span, dtype=np.int64), float(voxel_size),
-                                                         mode == "centroid")
+        rep, counts, inverse, distance = _group_kernel(np.ascontiguousarray(pts), key, order,
+                                                       np.ascontiguousarray(lo, dtype=np.float64),
+                                                       np.asarray(span, dtype=np.int64), float(voxel_size),
+                                                       mode == "centroid")
         return VoxelResult(points=rep, counts=counts, voxel_of_point=inverse.astype(np.intp, copy=False),
                            distance=distance)
     ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
@@ -169,8 +169,4 @@ def _group_py(pts, key, order, lo, span, voxel_size, centroid):  # pragma: no co
     return rep, counts, inverse, distance
 
 
-@lru_cache(maxsize=1)
-def _group_kernel() -> Any:
-    from ._numba import numba  # compiled (or loaded from numba's cache) on first use
-
-    return numba.njit(cache=True, nogil=True)(_group_py)
+_group_kernel = kernel(cache=True, nogil=True)(_group_py)

@@ -28,11 +28,11 @@ not under one at 0.25 m in cell 6 (0.28-0.39 m).
 from __future__ import annotations
 
 import math
-from functools import lru_cache
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from .._numba import kernel
 
 __all__ = ["rays_below"]
 
@@ -123,11 +123,7 @@ def _rays_below_py(origin, points, ox, oy, r, rows, cols, below_z, end_margin,
                 break
 
 
-@lru_cache(maxsize=1)
-def _kernel() -> Any:
-    from .._numba import numba  # compiled (or loaded from numba's cache) on first use
-
-    return numba.njit(cache=True, nogil=True)(_rays_below_py)
+_kernel = kernel(cache=True, nogil=True)(_rays_below_py)
 
 
 def rays_below(origin: NDArray[np.float64], points: NDArray[np.float64], grid_origin: tuple[float, float],
@@ -159,7 +155,7 @@ def rays_below(origin: NDArray[np.float64], points: NDArray[np.float64], grid_or
     below = np.zeros(rows * cols, dtype=np.uint8)
     pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     if pts.shape[0]:
-        _kernel()(np.ascontiguousarray(origin, dtype=np.float64), pts, float(grid_origin[0]), float(grid_origin[1]),
-                  float(resolution), rows, cols, np.ascontiguousarray(below_z, dtype=np.float64), float(end_margin),
-                  below)
+        _kernel(np.ascontiguousarray(origin, dtype=np.float64), pts, float(grid_origin[0]), float(grid_origin[1]),
+                float(resolution), rows, cols, np.ascontiguousarray(below_z, dtype=np.float64), float(end_margin),
+                below)
     return below.view(np.bool_)

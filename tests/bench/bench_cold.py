@@ -11,7 +11,11 @@ benchmark), cast once in this process and saved as ``.npy`` (sensor frame) next 
   shell (interpreter start, imports, the analysis, the report), median of ``--cli-runs``.
 
 Both run after ``scripts/precompile.py`` (as ``make setup`` leaves a checkout), so numba's cache
-is warm on disk: this measures a cold *process*, not a first compile.
+is warm on disk and the kernels are built ahead of time where a C compiler was there
+(:mod:`sre._numba`): this measures a cold *process*, not a first compile. Each is measured
+twice, alternating: with the kernels as installed (the ahead-of-time build when there is one)
+and with ``SRE_KERNELS=jit`` (numba's JIT, loading its cache: the peer, and what a machine
+without a compiler gets).
 
 Targets (the performance issue): first analysis <= 2x warm; ``sre analyze FILE`` <= 1.5 s.
 """
@@ -52,8 +56,10 @@ for _ in range(int(sys.argv[3])):
     t = time.perf_counter()
     sre.analyze(pts, sensor_to_base=mount)
     warm.append(time.perf_counter() - t)
+from sre._numba import kernel_status
 print(json.dumps({"import_s": t_import, "first_s": t_first, "warm_s": warm,
-                  "first_stages_ms": first.timings_ms, "mode": first.recommended_mode}))
+                  "first_stages_ms": first.timings_ms, "mode": first.recommended_mode,
+                  "kernels": kernel_status(), "numba_imported": "numba" in sys.modules}))
 """
 
 
@@ -72,47 +78,65 @@ def _sweep(tmp: Path) -> tuple[Path, dict[str, Any], int]:
 
 
 def measure(processes: int = 3, warm: int = 5, cli_runs: int = 3) -> dict[str, Any]:
-    """Time `processes` fresh interpreters' first and warm analyses, and `cli_runs` CLI calls."""
-    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    """Time `processes` fresh interpreters' first and warm analyses, and `cli_runs` CLI calls, per kernel build.
+
+    The top-level figures are the kernels as installed; ``jit`` holds the same with SRE_KERNELS=jit.
+    """
+    base = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    base.pop("SRE_KERNELS", None)
+    envs = {"installed": base, "jit": {**base, "SRE_KERNELS": "jit"}}
+    runs: dict[str, list] = {k: [] for k in envs}
+    cli_s: dict[str, list] = {k: [] for k in envs}
     with tempfile.TemporaryDirectory(prefix="sre-bench-cold-") as name:
         path, mount, n = _sweep(Path(name))
-        runs = []
         for _ in range(processes):
-            out = subprocess.run([sys.executable, "-c", _CHILD, str(path), json.dumps(mount), str(warm)],
-                                 capture_output=True, text=True, env=env, timeout=300, check=True)
-            runs.append(json.loads(out.stdout))
+            for k, env in envs.items():
+                out = subprocess.run([sys.executable, "-c", _CHILD, str(path), json.dumps(mount), str(warm)],
+                                     capture_output=True, text=True, env=env, timeout=300, check=True)
+                runs[k].append(json.loads(out.stdout))
         sre_bin = Path(sys.executable).with_name("sre")
         z = mount["position"][2]
         cli = [str(sre_bin), "analyze", str(path), "--sensor-to-base", f"0,0,{z},0,0,0"]
-        cli_s = []
         for _ in range(cli_runs):
-            t = time.perf_counter()
-            subprocess.run(cli, capture_output=True, text=True, env=env, timeout=300, check=True)
-            cli_s.append(time.perf_counter() - t)
-    first = statistics.median(r["first_s"] for r in runs)
-    warm_med = statistics.median(s for r in runs for s in r["warm_s"])
-    return {"points": n, "processes": processes, "import_s": statistics.median(r["import_s"] for r in runs),
-            "first_s": first, "warm_s": warm_med, "first_over_warm": first / warm_med,
-            "first_stages_ms": runs[len(runs) // 2]["first_stages_ms"], "cli_s": statistics.median(cli_s),
-            "cli_runs_s": cli_s, "cli": " ".join(["sre", "analyze", "FILE.npy"] + cli[3:]),
+            for k, env in envs.items():
+                t = time.perf_counter()
+                subprocess.run(cli, capture_output=True, text=True, env=env, timeout=300, check=True)
+                cli_s[k].append(time.perf_counter() - t)
+
+    def summary(rs: list, cs: list) -> dict[str, Any]:
+        first = statistics.median(r["first_s"] for r in rs)
+        warm_med = statistics.median(s for r in rs for s in r["warm_s"])
+        return {"import_s": statistics.median(r["import_s"] for r in rs), "first_s": first, "warm_s": warm_med,
+                "first_over_warm": first / warm_med, "first_stages_ms": rs[len(rs) // 2]["first_stages_ms"],
+                "cli_s": statistics.median(cs), "cli_runs_s": cs, "kernels": rs[0]["kernels"],
+                "numba_imported": any(r["numba_imported"] for r in rs)}
+
+    return {"points": n, "processes": processes, **summary(runs["installed"], cli_s["installed"]),
+            "jit": summary(runs["jit"], cli_s["jit"]), "cli": " ".join(["sre", "analyze", "FILE.npy"] + cli[3:]),
             "targets": {"first_over_warm": FIRST_OVER_WARM_TARGET, "cli_s": CLI_TARGET_S}}
 
 
 def render(r: dict[str, Any]) -> str:
     ok = lambda met: "met" if met else "**not met**"   # noqa: E731
     stages = ", ".join(f"{k} {v:.0f}" for k, v in r["first_stages_ms"].items() if k != "total" and v >= 5)
+    j = r.get("jit") or r
+    build = "ahead of time" if r.get("kernels", {}).get("aot") else f"JIT ({r.get('kernels', {}).get('reason', '?')})"
     return "\n".join([
-        f"Cold start ({r['points']:,d}-point sweep, {r['processes']} fresh processes; numba's cache on disk)",
+        f"Cold start ({r['points']:,d}-point sweep, {r['processes']} fresh processes each; kernels as installed: "
+        f"{build}; peer: SRE_KERNELS=jit, numba's cache on disk)",
         "",
-        "| what | measured | target | |",
-        "| --- | --- | --- | --- |",
-        f"| `import sre` | {r['import_s'] * 1e3:.0f} ms | | |",
-        f"| first `sre.analyze` / warm median | {r['first_s'] * 1e3:.0f} ms / {r['warm_s'] * 1e3:.0f} ms = "
-        f"{r['first_over_warm']:.2f}x | <= {FIRST_OVER_WARM_TARGET:.0f}x | "
+        "| what | installed | SRE_KERNELS=jit | target | |",
+        "| --- | --- | --- | --- | --- |",
+        f"| `import sre` | {r['import_s'] * 1e3:.0f} ms | {j['import_s'] * 1e3:.0f} ms | | |",
+        f"| first `sre.analyze` / warm median | {r['first_s'] * 1e3:.0f} / {r['warm_s'] * 1e3:.0f} ms = "
+        f"{r['first_over_warm']:.2f}x | {j['first_s'] * 1e3:.0f} / {j['warm_s'] * 1e3:.0f} ms = "
+        f"{j['first_over_warm']:.2f}x | <= {FIRST_OVER_WARM_TARGET:.0f}x | "
         f"{ok(r['first_over_warm'] <= FIRST_OVER_WARM_TARGET)} |",
-        f"| `{r['cli']}`, wall, all in | {r['cli_s']:.2f} s | <= {CLI_TARGET_S} s | {ok(r['cli_s'] <= CLI_TARGET_S)} |",
+        f"| `{r['cli']}`, wall, all in | {r['cli_s']:.2f} s | {j['cli_s']:.2f} s | <= {CLI_TARGET_S} s | "
+        f"{ok(r['cli_s'] <= CLI_TARGET_S)} |",
         "",
-        f"First call's stages over 5 ms [ms]: {stages}",
+        f"First call's stages over 5 ms, installed [ms]: {stages}; numba imported: "
+        f"{'yes' if r.get('numba_imported') else 'no'}",
     ])
 
 
