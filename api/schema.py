@@ -202,7 +202,9 @@ def _mode_schema() -> dict[str, Any]:
 
 
 def _params_schema() -> dict[str, Any]:
-    bounds = field_schemas(lambda **kw: AnalysisParams(**kw), AnalysisParams, companions={"r_max": {"r_min": 0.0}})
+    # plane_cell is probed on a tiny box: its own bound (> 0), not the plane's cell limit (a rule with d_box)
+    bounds = field_schemas(lambda **kw: AnalysisParams(**kw), AnalysisParams,
+                           companions={"r_max": {"r_min": 0.0}, "plane_cell": {"h_box": 1e-12, "w_box": 1e-12}})
     props = {}
     for name, d in PARAM_DOCS.items():
         unit = f" [{d['unit']}]" if d["unit"] else ""

@@ -59,7 +59,8 @@ def run_job(job: Job) -> JobResult:
 
     Extreme but finite values are the request's fault too, never a 500: an :class:`OverflowError`
     (e.g. a parameter of 1e308) is a 422; an allocation that cannot be made (a MemoryError, or
-    numpy's "array is too big", e.g. a ``plane_cell`` of 1e-9 m) is a 413 ``too_many_points``.
+    numpy's "array is too big") is a 413 ``too_many_points`` (a virtual plane too large for its ``plane_cell`` is
+    refused before that, as a parameter error: :class:`sre.params.Params`).
     """
     try:
         return _run_job(job)

@@ -34,6 +34,11 @@ def _p(default: Any, unit: str, spec: str, doc: str) -> Any:
     return field(default=default, metadata={"unit": unit, "spec": spec, "doc": doc})
 
 
+#: Most cells of the virtual plane (SPEC §6): about (h_box / plane_cell) x (w_box / plane_cell); the
+#: defaults give about 37 x 37, and a 2000 x 2000 plane is already 100 m across at 5 cm.
+MAX_PLANE_CELLS = 4_000_000
+
+
 @dataclass(frozen=True, slots=True)
 class Params:
     """Analysis parameters (SPEC §0-7; §9 for terrain maps). Metres; degrees where named ``_deg``."""
@@ -174,6 +179,12 @@ class Params:
             if getattr(self, name) not in allowed:
                 raise InvalidParameterError(
                     f"`{name}` must be one of {', '.join(map(repr, allowed))}, got {getattr(self, name)!r}", field=name)
+        cells = (self.h_box_m / self.plane_cell + 1.0) * (self.w_box_m / self.plane_cell + 2.0)
+        if not cells <= MAX_PLANE_CELLS:      # a rule between parameters (the plane's size and its cell)
+            raise InvalidParameterError(
+                f"the virtual plane would have about {cells:.3g} cells of `plane_cell` {self.plane_cell} m, more than "
+                f"{MAX_PLANE_CELLS}: use a smaller `d_box` (or `h_box`, `w_box`) or a larger `plane_cell`",
+                field="plane_cell")
 
     # Derived values (the None defaults resolved).
     @property

@@ -44,16 +44,32 @@ def test_warm_up_lists_the_defaults():
     assert np.isfinite(d["warm_up_ms"])
 
 
-@pytest.mark.parametrize("params, status, code", [({"plane_cell": 1e-9}, 413, "too_many_points"),
-                                                  ({"d_box": 1e12}, 413, "too_many_points")])
-def test_extreme_parameters_are_a_4xx_not_a_crash(params, status, code):
+def _extreme_body(params):
     pts = np.random.default_rng(0).uniform(-5, 5, (500, 3))
     pts[:, 2] = -1.7
-    body = msgpack.packb({"points": codec.encode_array(pts, binary=True), "params": params,
+    return msgpack.packb({"points": codec.encode_array(pts, binary=True), "params": params,
                           "grid": {"size": [4.0, 4.0], "resolution": 0.2, "yaw_bins": 4}})
+
+
+@pytest.mark.parametrize("params", [{"plane_cell": 1e-9}, {"d_box": 1e12}, {"d_box": 3.3e16, "max_ground_gap": 3.3e16}])
+def test_a_virtual_plane_too_large_to_allocate_is_a_parameter_error(params):
+    """Found by the fuzzing: schema-valid parameters whose virtual plane cannot be allocated (a 413 until then)
+    are refused before any work, naming the rule (a 422 from the app)."""
+    with pytest.raises(sre.InvalidParameterError, match=r"the virtual plane would have about .* cells") as exc:
+        run_job(Job(_extreme_body(params), codec.MSGPACK, codec.MSGPACK, 10_000, 10**8, 0.0))
+    assert exc.value.field == "plane_cell"
+
+
+@pytest.mark.parametrize("error", [MemoryError(), ValueError("array is too big; `arr.size * arr.dtype.itemsize` is "
+                                                             "larger than the maximum possible size.")])
+def test_an_allocation_that_cannot_be_made_is_a_413_not_a_crash(monkeypatch, error):
+    def refuse(*args, **kwargs):
+        raise error
+
+    monkeypatch.setattr(sre, "analyze", refuse)
     with pytest.raises(APIError) as exc:
-        run_job(Job(body, codec.MSGPACK, codec.MSGPACK, 10_000, 10**8, 0.0))
-    assert (exc.value.status, exc.value.code) == (status, code)
+        run_job(Job(_extreme_body({}), codec.MSGPACK, codec.MSGPACK, 10_000, 10**8, 0.0))
+    assert (exc.value.status, exc.value.code) == (413, "too_many_points")
 
 
 def test_a_grid_side_beyond_any_cell_limit_is_a_422_before_sre_overflows():
