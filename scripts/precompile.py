@@ -31,9 +31,6 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ["SRE_KERNELS"] = "jit"           # before sre is imported: warm numba's cache, record the calls
-os.environ["SRE_KERNELS_RECORD"] = "1"
-
 
 def _missing_toolchain() -> str | None:
     """Why the ahead-of-time build cannot run here (None if it can)."""
@@ -79,6 +76,10 @@ def build_kernels(calls: set[tuple[str, tuple]]) -> str:
 
 def main() -> int:
     t0 = time.perf_counter()
+    if "sre" in sys.modules:
+        raise RuntimeError("run precompile.py as a script: sre must be imported after SRE_KERNELS is set")
+    os.environ["SRE_KERNELS"] = "jit"           # before sre is imported: warm numba's cache, record the calls
+    os.environ["SRE_KERNELS_RECORD"] = "1"
     import numpy as np
 
     import sre

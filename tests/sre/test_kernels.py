@@ -224,6 +224,14 @@ def _toolchain_missing() -> str | None:
     return _missing_toolchain()
 
 
+def test_importing_precompile_sets_no_environment():
+    """scripts/precompile.py switches itself to the JIT in main() only (this process's later tests and their
+    children would otherwise run the JIT)."""
+    before = dict(os.environ)
+    _toolchain_missing()
+    assert dict(os.environ) == before
+
+
 def test_the_ahead_of_time_build_imports_no_numba_and_agrees_with_the_jit():
     """With a C compiler here, ``make test`` has built the kernels: a stale or missing build is a failure
     (after editing sre, run ``scripts/precompile.py``, or set SRE_KERNELS=jit to test the JIT alone)."""
