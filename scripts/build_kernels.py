@@ -82,8 +82,9 @@ def main(argv: list[str]) -> int:
         sys.stderr.write("build_kernels: set SRE_KERNELS_NO_CACHE=1 (every kernel compiled from its source)\n")
         return 2
     t0 = time.perf_counter()
-    calls = [(name, _tuplify(key)) for name, key in json.loads(Path(argv[0]).read_text())]
     from sre import _numba as kn
+
+    calls = [(name, kn._tuplify(key)) for name, key in json.loads(Path(argv[0]).read_text())]
 
     target = kn.AOT_INDEX.parent
     with tempfile.TemporaryDirectory(prefix=".aot-build-", dir=target) as tmp:
@@ -101,10 +102,6 @@ def main(argv: list[str]) -> int:
     sys.stdout.write(f"build_kernels: {n} signatures of {len(index['kernels'])} kernels ahead of time "
                      f"in {time.perf_counter() - t0:.1f} s\n")
     return 0
-
-
-def _tuplify(x):
-    return tuple(_tuplify(v) for v in x) if isinstance(x, list) else x
 
 
 if __name__ == "__main__":

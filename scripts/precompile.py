@@ -53,9 +53,8 @@ def build_kernels(calls: set[tuple[str, tuple]]) -> str:
         index = json.loads(kn.AOT_INDEX.read_text())
     except (OSError, ValueError):
         index = {}
-    identity = kn.build_identity()
     have = {(name, kn._tuplify(key)) for name, entries in index.get("kernels", {}).items() for key, _ in entries}
-    if all(index.get(f) == v for f, v in identity.items()) and calls <= have:
+    if calls <= have and kn.index_mismatch(index) is None:
         return "ahead-of-time kernels up to date"
     why = _missing_toolchain()
     if why is not None:

@@ -375,6 +375,18 @@ def build_identity() -> dict[str, Any]:
             "numpy": np.__version__, "cpu": cpu_fingerprint(), "sources": source_digest()}
 
 
+def index_mismatch(index: dict[str, Any]) -> str | None:
+    """Why a build's index does not fit this checkout and machine (None when it does)."""
+    identity = build_identity()
+    for field in ("format", "python", "implementation", "numpy", "cpu"):
+        if index.get(field) != identity[field]:
+            return f"built for another {field} ({index.get(field)!r}, here {identity[field]!r})"
+    if index.get("sources") != identity["sources"]:
+        changed = sorted(set(index.get("sources", {}).items()) ^ set(identity["sources"].items()))
+        return f"stale: sre sources changed since the build ({', '.join(sorted({c[0] for c in changed}))})"
+    return None
+
+
 def _aot_table() -> dict[str, dict[tuple, Callable[..., Any]]]:
     global _AOT, _STATUS
     if _AOT is not None:
@@ -404,14 +416,9 @@ def _load_aot() -> tuple[dict[str, dict[tuple, Callable[..., Any]]], dict[str, A
     except (OSError, ValueError) as exc:
         status["reason"] = f"unreadable index: {exc}"
         return {}, status
-    identity = build_identity()
-    for field in ("format", "python", "implementation", "numpy", "cpu"):
-        if index.get(field) != identity[field]:
-            status["reason"] = f"built for another {field} ({index.get(field)!r}, here {identity[field]!r})"
-            return {}, status
-    if index.get("sources") != identity["sources"]:
-        changed = sorted(set(index.get("sources", {}).items()) ^ set(identity["sources"].items()))
-        status["reason"] = f"stale: sre sources changed since the build ({', '.join(sorted({c[0] for c in changed}))})"
+    why = index_mismatch(index)
+    if why is not None:
+        status["reason"] = why
         return {}, status
     try:
         mod = importlib.import_module(f"{__package__}.{AOT_MODULE}")
