@@ -228,8 +228,14 @@ class _Chunk:
             self.done.set()
 
 
+#: Ranges per thread of a :func:`parallel_for`: a thread that gets its CPU late (the pipeline's
+#: other stages run beside the kernels) leaves its later ranges to the others.
+RANGES_PER_THREAD = 4
+
+
 def parallel_for(fn: Callable[..., Any], n: int, *args: Any, grain: int = 4096) -> None:
-    """``fn(*args, lo, hi)`` over the rows [0, n), split into up to :func:`kernel_threads` ranges of >= ``grain`` rows.
+    """``fn(*args, lo, hi)`` over the rows [0, n), split into up to :data:`RANGES_PER_THREAD` x
+    :func:`kernel_threads` ranges of >= ``grain`` rows.
 
     The calling thread runs the first range, then any range no pool thread has started, then
     waits for the rest; ``fn`` must write disjoint rows (and release the GIL to gain anything).
@@ -237,7 +243,8 @@ def parallel_for(fn: Callable[..., Any], n: int, *args: Any, grain: int = 4096) 
     result on any number of threads. An exception in a range is raised here.
     """
     global _POOL
-    parts = min(kernel_threads(), max(1, n // max(1, grain)))
+    threads = kernel_threads()
+    parts = min(threads * RANGES_PER_THREAD, max(1, n // max(1, grain))) if threads > 1 else 1
     if parts <= 1:
         fn(*args, 0, n)
         return
@@ -401,8 +408,18 @@ def _aot_table() -> dict[str, dict[tuple, Callable[..., Any]]]:
     return _AOT
 
 
+#: The values of ``SRE_KERNELS`` (any other is taken as ``auto``, with a warning).
+KERNEL_SETTINGS = ("auto", "jit", "aot")
+
+
 def _load_aot() -> tuple[dict[str, dict[tuple, Callable[..., Any]]], dict[str, Any]]:
     wanted = os.environ.get("SRE_KERNELS", "auto").strip().lower() or "auto"
+    if wanted not in KERNEL_SETTINGS:
+        import warnings
+
+        warnings.warn(f"SRE_KERNELS={wanted!r} is not one of {', '.join(KERNEL_SETTINGS)}: taken as auto",
+                      RuntimeWarning, stacklevel=2)
+        wanted = "auto"
     status: dict[str, Any] = {"kernels": "aot-required" if wanted == "aot" else wanted, "aot": False,
                               "index": str(AOT_INDEX)}
     if wanted == "jit" or os.environ.get("SRE_KERNELS_NO_CACHE"):

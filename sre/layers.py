@@ -1029,6 +1029,9 @@ def compute_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
     return staged.finish(s.c_vertices, s.c_faces, s.rough, s.rough_paper)
 
 
+_NOT_SAMPLED = object()
+
+
 @dataclass
 class StagedLayers:
     """The layers that need only the surface mesh (:func:`prepare_layers`); :meth:`finish` adds roughness.
@@ -1045,20 +1048,30 @@ class StagedLayers:
     base: dict[str, NDArray[Any]]     # every base layer but roughness, (rows, cols)
     terms: dict[str, NDArray[Any]] = field(default_factory=dict)   # relief, rise (LayerResult.terms)
 
+    def sample_centroid_mesh(self, c_vertices: NDArray[np.float64], c_faces: NDArray[np.int64]) -> Any:
+        """The centroid mesh's (C, 3) / (G, 3) samples in the cells (within the support band), or
+        None without a face: the part of :meth:`finish` that needs no roughness value."""
+        if not c_faces.shape[0]:
+            return None
+        spec = self.spec
+        return _sample_cells(c_vertices, c_faces, spec.sample_spacing_m, self.grid["origin"], spec.resolution,
+                             spec.shape, z0=self.z0, band=spec.support_band_m, with_xy=False)
+
     def finish(self, c_vertices: NDArray[np.float64], c_faces: NDArray[np.int64], rough: NDArray[np.float64],
-               rough_paper: NDArray[np.float64]) -> LayerResult:
-        """Add the roughness layers from the centroid mesh (C, 3) / (G, 3) and its per-face values (G,)."""
+               rough_paper: NDArray[np.float64], samples: Any = _NOT_SAMPLED) -> LayerResult:
+        """Add the roughness layers from the centroid mesh (C, 3) / (G, 3) and its per-face values (G,).
+
+        ``samples``: :meth:`sample_centroid_mesh` of the same mesh, when already taken.
+        """
         spec, robot = self.spec, self.robot
         rows, cols = spec.shape
         ncell = rows * cols
-        r, band, known, z0 = spec.resolution, spec.support_band_m, self.known, self.z0
-        origin = self.grid["origin"]
+        known = self.known
         wmean = _weighted_cell_mean(ncell)
         roughness = np.full(ncell, np.nan)
         roughness_p = np.full(ncell, np.nan)
-        if c_faces.shape[0]:
-            cs = _sample_cells(c_vertices, c_faces, spec.sample_spacing_m, origin, r, (rows, cols),
-                               z0=z0, band=band, with_xy=False)             # only samples within the band of z0
+        cs = self.sample_centroid_mesh(c_vertices, c_faces) if samples is _NOT_SAMPLED else samples
+        if cs is not None:
             cc, cw, g = cs.cell, cs.weight, cs.face
             cwsum = np.bincount(cc, cw, minlength=ncell)
             has = known & (cwsum > 0)

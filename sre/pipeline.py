@@ -22,13 +22,13 @@ from .errors import EmptyCloudError, InvalidInputError
 from .mesh import Mesh, view_sphere_mesh_geometry
 from .params import Params
 from .plane import FieldOfView, VirtualPlane, virtual_plane
-from .report import build_report
+from .report import build_report, surface_report
 from .robot import RobotProfile
 from .roughness import face_roughness
 from .sensors import SensorModel, edge_rule_for, get_sensor, params_for, resolve_sensor
 from .slope import slope_deg, smooth_normals
-from .transform import heading_frame, pose_to_matrix, transform_points
-from .voxel import VoxelResult, range_mask, voxel_filter
+from .transform import heading_frame, pose_to_matrix
+from .voxel import VoxelResult, range_filter, voxel_filter
 
 __all__ = ["Analysis", "analyze"]
 
@@ -243,13 +243,11 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         T_ws = T_wb @ T_bs
         T_wh = heading_frame(T_wb, direction)
         fov_given = _field_of_view(sensor_fov)
-        finite, kept = range_mask(pts, p.r_min, p.r_max)
-        counts = {"raw": int(len(pts)), "finite": int(finite.sum()), "in_range": int(kept.sum())}
+        pts_s, pts_w, n_finite = range_filter(pts, p.r_min, p.r_max, T_ws, p.implementation)
+        counts = {"raw": int(len(pts)), "finite": n_finite, "in_range": int(len(pts_s))}
         if counts["in_range"] == 0:
             why = "no finite point" if counts["finite"] == 0 else f"no point within [{p.r_min}, {p.r_max}] m"
             raise EmptyCloudError(f"`points` has {why} of {counts['raw']} rows", field="points")
-        pts_s = pts[kept]
-        pts_w = transform_points(T_ws, pts_s)
         origin = T_ws[:3, 3].copy()
     with clock.stage("voxel"):
         vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode, p.implementation)
@@ -287,7 +285,9 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     # rasterised while the centroid mesh is still being built. The worker takes the sensor
     # model, the plane, the centroid mesh, then the modes' ellipse searches (each a _Once): the
     # calling thread runs the searches itself while it would otherwise wait for the centroid
-    # mesh (a large sweep), and leaves them to the worker when the centroid mesh is done first.
+    # mesh (a large sweep), then the report's surface part (points, mesh, slope), and leaves
+    # them to the worker when the centroid mesh is done first; the worker then samples the
+    # centroid mesh in the layer cells while the calling thread takes its roughness.
     # With threads >= 3 each mesh also triangulates two halves at once (the spare threads).
     # threads 1 and 2 give identical results; >= 3 the same up to which of two equally valid
     # diagonals is taken at exact ties. Each stage's time is its own wall time (the modes' summed).
@@ -321,11 +321,26 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
                 support = SimpleNamespace(mesh=mesh, face_normal=normal, face_slope_deg=slope, face_area_m2=area,
                                           cloud_world=vox.points)
                 staged = prepare_layers(support, rob, spec, (float(T_wb[0, 3]), float(T_wb[1, 3])))
-        for search in searches:  # while the centroid mesh is still being built
+
+        def surface_stage() -> dict[str, Any]:
+            with clock.stage("report"):
+                return surface_report(SimpleNamespace(counts=counts, voxel=vox, mesh=mesh, face_area_m2=area,
+                                                      face_slope_deg=slope))
+
+        surface = _Once(surface_stage)
+        for step in (*searches, surface):  # while the centroid mesh is still being built
             if c_meshes.done():
                 break
-            search()
+            step()
         c_mesh = c_meshes.result()
+
+        def sample_centroid_mesh() -> Any:
+            with clock.stage("layers"):
+                return staged.sample_centroid_mesh(c_mesh.vertices, c_mesh.faces)
+
+        c_samples = _Once(sample_centroid_mesh)   # on the worker beside the roughness, unless it is still busy
+        if staged is not None:
+            pool.submit(c_samples)
         with clock.stage("roughness"):
             rough, rough_paper = face_roughness(normal, c_mesh.faces, p.implementation)
         fov, plane = planes.result()
@@ -343,14 +358,15 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
             # timings are completed below).
             result.modes = [search() for search in searches]
             result.recommended_mode = next((m.name for m in result.modes if m.feasible), None)
+            surface_part = surface()          # timed as "report" where it runs
             result.timings_ms = clock.snapshot()
             with clock.stage("report"):
-                return build_report(result)
+                return build_report(result, surface_part)
 
         reports = pool.submit(report)
         if staged is not None:
             with clock.stage("layers"):
-                lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper)
+                lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper, c_samples())
                 result.grid, result.layers, result.layer_terms = lr.grid, lr.layers, lr.terms
         clock.set("total", (time.perf_counter() - t_start) * 1e3)
         result.report = reports.result()

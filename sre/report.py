@@ -16,7 +16,7 @@ from .plane import FREE, OCCUPIED, UNKNOWN
 if TYPE_CHECKING:  # pragma: no cover
     from .pipeline import Analysis
 
-__all__ = ["build_report", "weighted_median"]
+__all__ = ["build_report", "surface_report", "weighted_median"]
 
 
 def _f(x: Any) -> float | None:
@@ -44,9 +44,13 @@ def weighted_median(values: NDArray[np.float64], weights: NDArray[np.float64]) -
     return float(values[order][np.searchsorted(cum, 0.5 * cum[-1])])
 
 
-def build_report(a: "Analysis") -> dict[str, Any]:
-    """The report of one analysis (keys exactly as the core issue and the wire format fix them)."""
+def surface_report(a: Any) -> dict[str, Any]:
+    """The report's ``points``, ``mesh`` and ``slope`` sections: they need only the cloud, the mesh
+    and its slopes (``counts``, ``voxel``, ``mesh``, ``face_area_m2``, ``face_slope_deg`` of an
+    :class:`~sre.pipeline.Analysis` or any object with them), so the pipeline takes them while the
+    centroid mesh is still being built."""
     n_in = int(a.counts["in_range"])
+    n_filtered = int(len(a.voxel.points))
     area = a.face_area_m2
     total_area = float(area.sum())
     slope = a.face_slope_deg
@@ -59,6 +63,26 @@ def build_report(a: "Analysis") -> dict[str, Any]:
     else:
         frac = {"lt10": None, "10to30": None, "gt30": None}
         deg = {"mean": None, "median": None, "max": None}
+    return {
+        "points": {
+            "raw": int(a.counts["raw"]), "finite": int(a.counts["finite"]), "in_range": n_in,
+            "filtered": n_filtered,
+            "removed_fraction": _f(1.0 - n_filtered / n_in) if n_in else None,
+            "voxel_distance": _stats(a.voxel.distance, ("mean", "min", "max")),
+        },
+        "mesh": {"faces": a.mesh.n_faces, "area_m2": total_area,
+                 "triangle_area": _stats(area, ("min", "max", "mean", "std"))},
+        "slope": {"area_fraction": frac, "deg": deg},
+    }
+
+
+def build_report(a: "Analysis", surface: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The report of one analysis (keys exactly as the core issue and the wire format fix them).
+
+    ``surface``: :func:`surface_report` of the same analysis, when already taken.
+    """
+    if surface is None:
+        surface = surface_report(a)
     plane = a.plane
     state = plane.state
     modes = []
@@ -71,16 +95,10 @@ def build_report(a: "Analysis") -> dict[str, Any]:
             "candidates": len(m.candidates),
         })
     return {
-        "points": {
-            "raw": int(a.counts["raw"]), "finite": int(a.counts["finite"]), "in_range": n_in,
-            "filtered": int(len(a.cloud_world)),
-            "removed_fraction": _f(1.0 - len(a.cloud_world) / n_in) if n_in else None,
-            "voxel_distance": _stats(a.voxel.distance, ("mean", "min", "max")),
-        },
-        "mesh": {"faces": a.mesh.n_faces, "area_m2": total_area,
-                 "triangle_area": _stats(area, ("min", "max", "mean", "std"))},
+        "points": surface["points"],
+        "mesh": surface["mesh"],
         "centroid_mesh": {"faces": a.centroid_mesh.n_faces},
-        "slope": {"area_fraction": frac, "deg": deg},
+        "slope": surface["slope"],
         "roughness": _stats(a.face_roughness),
         "roughness_paper": _stats(a.face_roughness_paper),
         "virtual_plane": {

@@ -107,6 +107,18 @@ def test_threads_do_not_change_the_result(monkeypatch):
         assert runs[1].layers.keys() == other.layers.keys()
         for name, layer in runs[1].layers.items():
             assert layer.tobytes() == other.layers[name].tobytes(), name
+    # The pieces the pipeline takes early (the report's surface part, the centroid mesh's cell
+    # samples) give what the one-shot functions give.
+    from sre.layers import compute_layers
+    from sre.report import build_report
+
+    for a in (runs[1], runs[2]):
+        assert strip(a) == {k: v for k, v in build_report(a).items() if k != "timings_ms"}
+        one_shot = compute_layers(a, a.robot, {"size": [6, 6], "resolution": 0.2, "yaw_bins": 8},
+                                  (float(a.base_pose[0, 3]), float(a.base_pose[1, 3])))
+        assert one_shot.layers.keys() == a.layers.keys()
+        for name, layer in a.layers.items():
+            assert layer.tobytes() == one_shot.layers[name].tobytes(), name
     # Three threads split each triangulation in two halves: the same triangles but at exact
     # ties (cocircular lidar directions), where an equally valid diagonal may be chosen.
     a, b = runs[1].report, runs[3].report

@@ -119,6 +119,12 @@ def test_sre_kernels_jit_ignores_a_build(fake_index, monkeypatch):
     assert st["aot"] or st["reason"].startswith("the extension does not import")
 
 
+def test_an_unknown_setting_is_taken_as_auto_with_a_warning(fake_index, monkeypatch):
+    with pytest.warns(RuntimeWarning, match="SRE_KERNELS='atoa' is not one of auto, jit, aot"):
+        st = _status(monkeypatch, "atoa")
+    assert st["kernels"] == "auto" and st["reason"].startswith("not built")
+
+
 def test_the_source_digest_follows_every_file():
     d = kn.source_digest()
     assert {"_numba.py", "_delaunay.py", "pipeline.py", "mapping/_rays.py"} <= set(d)
@@ -145,7 +151,30 @@ def test_parallel_for_covers_every_row_once(monkeypatch, threads, n):
     ranges.sort()
     assert ranges[0][0] == 0 and ranges[-1][1] == n
     assert all(a[1] == b[0] for a, b in zip(ranges, ranges[1:]))
-    assert len(ranges) == max(1, min(int(threads), n // 2))
+    t = int(threads)
+    assert len(ranges) == (1 if t == 1 else max(1, min(t * kn.RANGES_PER_THREAD, n // 2)))
+
+
+def test_parallel_for_leaves_a_late_threads_ranges_to_the_caller(monkeypatch):
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "2")
+    parts = 2 * kn.RANGES_PER_THREAD
+    caller = threading.current_thread()
+    by_caller: list[int] = []
+    started, late = threading.Event(), threading.Event()
+
+    def rows(lo, hi):
+        if threading.current_thread() is caller:
+            if lo == 0:
+                assert started.wait(10.0)   # the pool thread has its first range
+            by_caller.append(lo)
+            if len(by_caller) == parts - 1:
+                late.set()
+        else:
+            started.set()
+            assert late.wait(10.0)          # and stalls in it
+
+    kn.parallel_for(rows, parts * 100, grain=100)
+    assert len(by_caller) == parts - 1
 
 
 def test_parallel_for_raises_what_a_range_raised(monkeypatch):

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from sre.errors import EmptyCloudError, InvalidInputError
-from sre.voxel import range_mask, voxel_filter
+from sre import voxel as vx
+from sre.voxel import range_filter, range_mask, voxel_filter
 
 
 def test_round_mode_gives_lattice_points_and_dedupes():
@@ -41,7 +42,9 @@ def test_the_fast_path_equals_the_reference_bit_for_bit(mode):
     clouds = [rng.uniform(-3, 3, size=(20_000, 3)) * [1, 1, 0.2],             # several points per voxel
               rng.normal(0, 5, size=(3_000, 3)) + [100.0, -40.0, 2.0],        # sparse, far from the origin
               np.repeat(rng.uniform(-1, 1, size=(50, 3)), 7, axis=0),         # exact duplicates
-              np.array([[0.3, -0.2, 1.0]])]                                   # one point
+              np.array([[0.3, -0.2, 1.0]]),                                   # one point
+              rng.uniform(-1e3, 1e3, size=(5_000, 3)),                        # 2^42 keys: 4 radix passes
+              np.vstack([rng.uniform(-1, 1, size=(4_000, 3)), [[40.0, 0, 0]]])]  # one far outlier
     for pts in clouds:
         fast = voxel_filter(pts, 0.05, mode, "fast")
         ref = voxel_filter(pts, 0.05, mode, "reference")
@@ -50,6 +53,45 @@ def test_the_fast_path_equals_the_reference_bit_for_bit(mode):
             assert got.dtype == want.dtype and got.tobytes() == want.tobytes(), name
     with pytest.raises(ValueError, match="implementation"):
         voxel_filter(clouds[-1], 0.05, mode, "slow")
+
+
+@pytest.mark.parametrize("n_keys", [1, 2, 2047, 2048, 2049, 3 * 2**22 + 5, 2**40, 2**62 - 1])
+def test_the_radix_order_is_numpys_stable_argsort(n_keys):
+    rng = np.random.default_rng(n_keys % 1000)
+    for n in (0, 1, 5, 3000):
+        key = rng.integers(0, n_keys, size=n, dtype=np.int64)
+        key[: n // 3] = key[0] if n else 0                      # many equal keys: stability matters
+        np.testing.assert_array_equal(vx._stable_order_kernel(key, n_keys), np.argsort(key, kind="stable"))
+
+
+def test_a_cloud_spanning_too_many_voxels_is_refused_on_both_paths():
+    pts = np.array([[0.0, 0.0, 0.0], [1e4, 1e4, 1e4]])
+    for implementation in ("fast", "reference"):
+        with pytest.raises(InvalidInputError, match="too many voxels") as err:
+            voxel_filter(pts, 1e-4, implementation=implementation)
+        assert err.value.field == "voxel_size"
+
+
+def test_range_filter_equals_the_reference_bit_for_bit():
+    rng = np.random.default_rng(3)
+    pts = rng.normal(0.0, 40.0, size=(20_000, 3))
+    pts[rng.integers(0, len(pts), 200), rng.integers(0, 3, 200)] = np.nan
+    pts[rng.integers(0, len(pts), 50), 1] = -np.inf
+    pts[:4] = [[3.0, 4.0, 0.0], [0.0, 0.0, 50.0], [0.6, 0.8, 0.0], [0.0, 0.0, 0.0]]   # r = 5, 50, 1, 0: the limits
+    c, s = np.cos(0.7), np.sin(0.7)
+    T = np.array([[c, -s, 0.0, 1.7], [s * 0.9, c * 0.9, -0.43589, -3.1], [s * 0.43589, c * 0.43589, 0.9, 0.4],
+                  [0, 0, 0, 1.0]])
+    for r_min, r_max in ((1.0, 50.0), (5.0, 5.0), (0.0, np.inf)):
+        fast, ref = range_filter(pts, r_min, r_max, T), range_filter(pts, r_min, r_max, T, "reference")
+        finite, kept = range_mask(pts, r_min, r_max)
+        assert fast[2] == ref[2] == int(finite.sum())
+        assert len(fast[0]) == int(kept.sum())
+        for got, want in zip(fast[:2], ref[:2]):
+            assert got.shape == want.shape and got.tobytes() == want.tobytes()
+        np.testing.assert_array_equal(fast[0], pts[kept])
+        np.testing.assert_allclose(fast[1], pts[kept] @ T[:3, :3].T + T[:3, 3], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="implementation"):
+        range_filter(pts, 1.0, 2.0, T, "slow")
 
 
 def test_range_mask_counts_nonfinite_and_out_of_range():
