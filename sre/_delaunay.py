@@ -837,9 +837,9 @@ def _edge_ok(vx, rp, i, j) -> bool:
 def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal, area,
               centroid, edges, k, vx, rp) -> bool:
     """Test triangle t and, when kept, write it at row k of the outputs (``vx`` empty: no range rule)."""
-    i0 = tri[t, 0]
-    i1 = tri[t, 1]
-    i2 = tri[t, 2]
+    i0 = _u(tri[_u(t), 0])         # unsigned: no negative-index select at each of the ~40 accesses below
+    i1 = _u(tri[_u(t), 1])
+    i2 = _u(tri[_u(t), 2])
     e0x = points[i1, 0] - points[i0, 0]
     e0y = points[i1, 1] - points[i0, 1]
     e0z = points[i1, 2] - points[i0, 2]
@@ -894,25 +894,26 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     if rule == 2 and not (a <= max_area or math.sqrt(min(l0, l1, l2)) <= max_edge):
         return False
     sign = 1.0
-    faces[k, 0] = i0
-    faces[k, 1] = i1
-    faces[k, 2] = i2
-    edges[k, 0] = math.sqrt(l0)
-    edges[k, 1] = math.sqrt(l1)
+    r = _u(k)
+    faces[r, 0] = tri[_u(t), 0]
+    faces[r, 1] = tri[_u(t), 1]
+    faces[r, 2] = tri[_u(t), 2]
+    edges[r, 0] = math.sqrt(l0)
+    edges[r, 1] = math.sqrt(l1)
     if towards < 0.0:  # wind towards the sensor: swap v2 and v3
-        faces[k, 1] = i2
-        faces[k, 2] = i1
+        faces[r, 1] = tri[_u(t), 2]
+        faces[r, 2] = tri[_u(t), 1]
         sign = -1.0
-        edges[k, 0] = math.sqrt(l1)
-        edges[k, 1] = math.sqrt(l0)
-    edges[k, 2] = math.sqrt(l2)
-    normal[k, 0] = sign * nx / twice_area
-    normal[k, 1] = sign * ny / twice_area
-    normal[k, 2] = sign * nz / twice_area
-    area[k] = a
-    centroid[k, 0] = gx
-    centroid[k, 1] = gy
-    centroid[k, 2] = gz
+        edges[r, 0] = math.sqrt(l1)
+        edges[r, 1] = math.sqrt(l0)
+    edges[r, 2] = math.sqrt(l2)
+    normal[r, 0] = sign * nx / twice_area
+    normal[r, 1] = sign * ny / twice_area
+    normal[r, 2] = sign * nz / twice_area
+    area[r] = a
+    centroid[r, 0] = gx
+    centroid[r, 1] = gy
+    centroid[r, 2] = gz
     return True
 
 

@@ -161,6 +161,8 @@ def voxel_filter(points: NDArray[np.float64], voxel_size: float,
         raise EmptyCloudError("no point to voxel-filter", field="points")
     if not np.isfinite(pts).all():
         raise InvalidInputError("`points` must be finite", field="points")
+    if float(np.abs(pts).max()) / voxel_size + 1.0 >= MAX_VOXEL_KEYS:
+        raise _too_many_voxels()          # a voxel index would not fit an int64 (it wrapped before)
     if implementation == "fast":
         pts = np.ascontiguousarray(pts)
         key, lo, span = _keys_kernel(pts, float(voxel_size))
@@ -195,7 +197,7 @@ def voxel_filter(points: NDArray[np.float64], voxel_size: float,
                        distance=distance)
 
 
-#: The voxel keys (i·span_y + j)·span_z + k must stay below this (int64 arithmetic).
+#: The voxel indices' magnitudes and the keys (i·span_y + j)·span_z + k stay below this (int64 arithmetic).
 MAX_VOXEL_KEYS = 2.0 ** 62
 
 

@@ -35,6 +35,7 @@ def test_bad_points(points, error, match):
     ({"sensor_to_base": {"position": [np.nan, 0, 0]}}, InvalidPoseError, "finite"),
     ({"params": {"voxel_sise": 0.1}}, InvalidParameterError, "unknown parameter"),
     ({"params": {"voxel_size": -1}}, InvalidParameterError, "voxel_size"),
+    ({"params": {"voxel_size": 1e-20}}, InvalidInputError, "too many voxels"),   # indices beyond int64
     ({"params": {"unknown_policy": "maybe"}}, InvalidParameterError, "unknown_policy"),
     ({"robot": {"modes": []}}, InvalidParameterError, "at least one mode"),
     ({"robot": [{"name": "walk", "size": [0.4, 0.7]}]}, InvalidParameterError, "size"),

@@ -64,11 +64,15 @@ def test_the_radix_order_is_numpys_stable_argsort(n_keys):
         np.testing.assert_array_equal(vx._stable_order_kernel(key, n_keys), np.argsort(key, kind="stable"))
 
 
-def test_a_cloud_spanning_too_many_voxels_is_refused_on_both_paths():
-    pts = np.array([[0.0, 0.0, 0.0], [1e4, 1e4, 1e4]])
+@pytest.mark.parametrize("pts, v", [
+    (np.array([[0.0, 0.0, 0.0], [1e4, 1e4, 1e4]]), 1e-4),        # the keys' span
+    (np.array([[1e3, 0.0, 0.0], [0.0, 0.0, 0.0]]), 1e-20),       # an index beyond int64 (it wrapped, merging voxels)
+    (np.array([[1e-300, 0.0, 0.0]]), 5e-324),
+])
+def test_a_cloud_spanning_too_many_voxels_is_refused_on_both_paths(pts, v):
     for implementation in ("fast", "reference"):
         with pytest.raises(InvalidInputError, match="too many voxels") as err:
-            voxel_filter(pts, 1e-4, implementation=implementation)
+            voxel_filter(pts, v, implementation=implementation)
         assert err.value.field == "voxel_size"
 
 
