@@ -62,6 +62,7 @@ INEXPRESSIBLE = [re.compile(p) for p in (
     r"^mode names must be unique",
     r"^`r_min` \(.*\) must be < `r_max`",
     r"^the virtual plane would have about .* cells of `plane_cell`",                   # (d_box, fov, ...) / plane_cell
+    r"^the cloud spans too many voxels for this voxel size$",                         # the points' extent / voxel_size
     r"^`fov_deg` \+ `head_tilt_range_deg` must be < 180",
     r"^`grid\.clearance_gap` must be < max_clearance",
     r"^`grid\.sample_spacing` must be None or a number in \[resolution/8, resolution\]",
