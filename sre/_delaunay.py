@@ -837,9 +837,12 @@ def _edge_ok(vx, rp, i, j) -> bool:
 def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal, area,
               centroid, edges, k, vx, rp) -> bool:
     """Test triangle t and, when kept, write it at row k of the outputs (``vx`` empty: no range rule)."""
-    i0 = _u(tri[_u(t), 0])         # unsigned: no negative-index select at each of the ~40 accesses below
-    i1 = _u(tri[_u(t), 1])
-    i2 = _u(tri[_u(t), 2])
+    j0 = tri[_u(t), 0]
+    j1 = tri[_u(t), 1]
+    j2 = tri[_u(t), 2]
+    i0 = _u(j0)                    # unsigned: no negative-index select at each of the ~40 accesses below
+    i1 = _u(j1)
+    i2 = _u(j2)
     e0x = points[i1, 0] - points[i0, 0]
     e0y = points[i1, 1] - points[i0, 1]
     e0z = points[i1, 2] - points[i0, 2]
@@ -895,14 +898,14 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
         return False
     sign = 1.0
     r = _u(k)
-    faces[r, 0] = tri[_u(t), 0]
-    faces[r, 1] = tri[_u(t), 1]
-    faces[r, 2] = tri[_u(t), 2]
+    faces[r, 0] = j0
+    faces[r, 1] = j1
+    faces[r, 2] = j2
     edges[r, 0] = math.sqrt(l0)
     edges[r, 1] = math.sqrt(l1)
     if towards < 0.0:  # wind towards the sensor: swap v2 and v3
-        faces[r, 1] = tri[_u(t), 2]
-        faces[r, 2] = tri[_u(t), 1]
+        faces[r, 1] = j2
+        faces[r, 2] = j1
         sign = -1.0
         edges[r, 0] = math.sqrt(l1)
         edges[r, 1] = math.sqrt(l0)
