@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._numba import borrow, kernel, parallel_for
+from ._numba import borrow, kernel, parallel_for, trailing_zeros
 
 __all__ = ["delaunay_2d"]
 
@@ -162,8 +162,53 @@ def _mix(i):
 
 
 @kernel(cache=True, nogil=True)
+def _hilbert_cells(k: int, g: int) -> NDArray[np.int64]:
+    """(g * g,) the index along a Hilbert curve of side 2^k of each grid cell, row-major (y * g + x).
+
+    Wikipedia's ``xy2d``, one level at a time for a whole row of cells, with the rotation written
+    without branches (so the row loop vectorises): the same indices as walking the curve's 4^k
+    positions with ``d2xy`` and keeping those inside the g x g grid, at 0.14 against 1.85 ms for
+    the 48.7k centroid directions of the VLP-16 sweep (156^2 cells on a curve of side 256).
+    """
+    d_of = np.empty(g * g, dtype=np.int64)
+    xs = np.empty(g, dtype=np.int64)
+    ys = np.empty(g, dtype=np.int64)
+    ds = np.empty(g, dtype=np.int64)
+    for y0 in range(g):
+        for x0 in range(g):
+            xs[x0] = x0
+            ys[x0] = y0
+            ds[x0] = 0
+        for lev in range(k - 1, -1, -1):
+            s = 1 << lev
+            m = s - 1
+            for j in range(g):
+                x = xs[j]
+                y = ys[j]
+                rx = (x >> lev) & 1
+                ry = (y >> lev) & 1
+                ds[j] += (s * s) * ((3 * rx) ^ ry)
+                x &= m
+                y &= m
+                flip = (rx & (ry ^ 1)) * m       # rx = 1, ry = 0: reflect within the quadrant
+                x ^= flip
+                y ^= flip
+                sw = (ry ^ 1) * (x ^ y)          # ry = 0: swap x and y
+                xs[j] = x ^ sw
+                ys[j] = y ^ sw
+        for x0 in range(g):
+            d_of[y0 * g + x0] = ds[x0]
+    return d_of
+
+
+@kernel(cache=True, nogil=True)
 def _brio_order(c):
-    """Biased randomised insertion order: rounds of about doubling size, each along a Hilbert curve."""
+    """Biased randomised insertion order: rounds of about doubling size, each along a Hilbert curve.
+
+    The points are binned on a g x g grid (about 2 a cell), ordered by their cell's Hilbert index
+    (a counting sort), then, stably, by round: a point is in the last round with probability 1/2,
+    the one before with 1/4, ..., drawn by a fixed hash of its index.
+    """
     n = c.shape[0]
     lo_x = c[:, 0].min()
     hi_x = c[:, 0].max()
@@ -173,29 +218,8 @@ def _brio_order(c):
     k = 0
     while (1 << k) < g:
         k += 1
-    G = 1 << k
-    rank = np.full(g * g, -1, dtype=np.int64)
-    cnt = 0
-    for d in range(G * G):  # Hilbert curve index -> (x, y)
-        t = d
-        x = 0
-        y = 0
-        s = 1
-        while s < G:
-            rx = 1 & (t // 2)
-            ry = 1 & (t ^ rx)
-            if ry == 0:
-                if rx == 1:
-                    x = s - 1 - x
-                    y = s - 1 - y
-                x, y = y, x
-            x += s * rx
-            y += s * ry
-            t //= 4
-            s *= 2
-        if x < g and y < g:
-            rank[y * g + x] = cnt
-            cnt += 1
+    n_keys = 1 << (2 * k)
+    d_of = _hilbert_cells(k, g)
     sx = g / max(hi_x - lo_x, 1e-300)
     sy = g / max(hi_y - lo_y, 1e-300)
     key = np.empty(n, dtype=np.int64)
@@ -206,22 +230,20 @@ def _brio_order(c):
     for i in range(n):
         cx = min(int((c[_u(i), 0] - lo_x) * sx), g - 1)
         cy = min(int((c[_u(i), 1] - lo_y) * sy), g - 1)
-        key[i] = rank[cy * g + cx]
-        z = _mix(i)
-        r = 0  # rounds from the end: 0 with probability 1/2, 1 with 1/4, ...
-        while r < n_rounds - 1 and (z >> np.uint64(r)) & np.uint64(1) == np.uint64(0):
-            r += 1
-        rnd[i] = n_rounds - 1 - r
-    # counting sort by Hilbert rank, then stable by round
-    start = np.zeros(g * g + 1, dtype=np.int64)
+        key[i] = d_of[_u(cy * g + cx)]
+        # rounds from the end: 0 with probability 1/2, 1 with 1/4, ... (the hash's trailing zeros)
+        rnd[i] = n_rounds - 1 - min(trailing_zeros(_mix(i)), n_rounds - 1)
+    # counting sort by Hilbert index, then stable by round
+    start = np.zeros(n_keys + 1, dtype=np.int64)
     for i in range(n):
-        start[key[i] + 1] += 1
-    for j in range(g * g):
+        start[_u(key[i] + 1)] += 1
+    for j in range(n_keys):
         start[j + 1] += start[j]
     by_key = np.empty(n, dtype=np.int64)
     for i in range(n):
-        by_key[start[key[i]]] = i
-        start[key[i]] += 1
+        kk = _u(key[i])
+        by_key[_u(start[kk])] = i
+        start[kk] += 1
     rs = np.zeros(n_rounds + 1, dtype=np.int64)
     for i in range(n):
         rs[rnd[i] + 1] += 1
@@ -230,8 +252,9 @@ def _brio_order(c):
     order = np.empty(n, dtype=np.int64)
     for q in range(n):
         i = by_key[q]
-        order[rs[rnd[i]]] = i
-        rs[rnd[i]] += 1
+        r = rnd[_u(i)]
+        order[_u(rs[r])] = i
+        rs[r] += 1
     return order
 
 
@@ -336,6 +359,9 @@ def _incremental_structure(c: NDArray[np.float64]):
     last = 0
     flips = 0
     max_steps = 4 * n + 64
+    out = tri                          # returned; the loop works on count-free views (sre._numba.borrow)
+    c = borrow(c)
+    tri = borrow(tri)
     for q in range(n):
         p = order[q]
         if p == p0 or p == p1 or p == p2:
@@ -344,7 +370,7 @@ def _incremental_structure(c: NDArray[np.float64]):
         py = c[_u(p), 1]
         b0 = _locate(c, tri, inf, px, py, last, max_steps)
         if b0 < 0:
-            return tri, nt, -1
+            return out, nt, -1
         a = tri[_u(b0)]
         b = tri[_u(b0 + 1)]
         d_ = tri[_u(b0 + 2)]
@@ -391,7 +417,7 @@ def _incremental_structure(c: NDArray[np.float64]):
                 continue
             flips += 1
             if flips > 64 * n + 1024:
-                return tri, nt, -2
+                return out, nt, -2
             ten = tri[_u(en + 4)]
             tep = tri[_u(ep + 4)]
             tfn = tri[_u(fn + 4)]
@@ -409,24 +435,38 @@ def _incremental_structure(c: NDArray[np.float64]):
             stack[sp + 1] = fn
             sp += 2
         last = b0
-    return tri, nt, flips
+    return out, nt, flips
 
 
 @kernel(cache=True, nogil=True)
 def _real_triangles(tri: NDArray[np.int64], nt: int, inf: int) -> NDArray[np.int64]:
-    m = 0
-    for t in range(nt):
-        if not _is_infinite(tri, 8 * t, inf):
-            m += 1
-    out = np.empty((m, 3), dtype=np.int64)
-    m = 0
+    """The finite triangles (T, 3), ordered by their smallest vertex index (stable: by slot within one).
+
+    A counting sort over the ``inf`` vertices, in the two passes that count and copy them anyway.
+    Points in a spatially coherent order (voxel keys; face centroids in the faces' order) then give
+    triangles whose vertices the next triangles reuse: the lift reads each vertex's rows while they
+    are cached (2026-12-24: 5.7 -> 3.7 ms for the surface lift of the VPL-16 sweep, one thread).
+    """
+    start = np.zeros(inf + 1, dtype=np.int64)
     for t in range(nt):
         b0 = 8 * t
         if not _is_infinite(tri, b0, inf):
-            out[m, 0] = tri[_u(b0)]
-            out[m, 1] = tri[_u(b0 + 1)]
-            out[m, 2] = tri[_u(b0 + 2)]
-            m += 1
+            start[min(tri[_u(b0)], tri[_u(b0 + 1)], tri[_u(b0 + 2)]) + 1] += 1
+    for v in range(inf):
+        start[v + 1] += start[v]
+    out = np.empty((start[inf], 3), dtype=np.int64)
+    for t in range(nt):
+        b0 = 8 * t
+        if not _is_infinite(tri, b0, inf):
+            v0 = tri[_u(b0)]
+            v1 = tri[_u(b0 + 1)]
+            v2 = tri[_u(b0 + 2)]
+            k = min(v0, v1, v2)
+            r = start[k]
+            start[k] = r + 1
+            out[r, 0] = v0
+            out[r, 1] = v1
+            out[r, 2] = v2
     return out
 
 

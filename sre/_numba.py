@@ -83,6 +83,7 @@ def numba_module() -> Any:
                 return types.Dispatcher(val.jit)
 
             _overload_borrow()
+            _overload_trailing_zeros()
             _NUMBA = numba
     return _NUMBA
 
@@ -121,6 +122,27 @@ def _overload_borrow() -> None:
     def _borrow(a):  # noqa: ANN001, ANN202 - numba compares its parameters with the implementation's
         if isinstance(a, types.Array):
             return lambda a: _borrowed(a)
+        return None
+
+
+def trailing_zeros(z: int) -> int:
+    """In a kernel: the number of trailing zero bits of the uint64 ``z`` (64 for 0), one instruction.
+
+    numba's own intrinsic (``numba.cpython.unsafe.numbers``); in Python the same count.
+    """
+    z = int(z) & ((1 << 64) - 1)
+    return ((z & -z).bit_length() - 1) if z else 64
+
+
+def _overload_trailing_zeros() -> None:
+    from numba.core import types
+    from numba.cpython.unsafe.numbers import trailing_zeros as _tz
+    from numba.extending import overload
+
+    @overload(trailing_zeros, inline="always")
+    def _trailing_zeros(z):  # noqa: ANN001, ANN202 - numba compares its parameters with the implementation's
+        if isinstance(z, types.Integer):
+            return lambda z: _tz(z)
         return None
 
 

@@ -85,7 +85,8 @@ def smooth_normals(centroids: NDArray[np.float64], normals: NDArray[np.float64],
     out = unit(acc, normals)
     if scale > 0 and longest is not None and len(longest) and float(np.max(longest)) * scale > radius:
         longest = np.asarray(longest)
-        longest = longest.max(axis=1) if longest.ndim == 2 else longest
+        if longest.ndim == 2:   # the longest of the three sides (numpy's max(axis=1) of (F, 3) is 10x slower)
+            longest = np.maximum(np.maximum(longest[:, 0], longest[:, 1]), longest[:, 2])
         k = np.ceil(np.log2(np.maximum(scale * longest / radius, 1.0)) - 1e-9)
         k = np.clip(k, 0, MAX_FOOTPRINT_DOUBLINGS).astype(np.int64)
         cos_gate = float(np.cos(np.radians(FOOTPRINT_GATE_DEG)))
