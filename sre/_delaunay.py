@@ -445,7 +445,7 @@ def _real_triangles(tri: NDArray[np.int64], nt: int, inf: int) -> NDArray[np.int
     A counting sort over the ``inf`` vertices, in the two passes that count and copy them anyway.
     Points in a spatially coherent order (voxel keys; face centroids in the faces' order) then give
     triangles whose vertices the next triangles reuse: the lift reads each vertex's rows while they
-    are cached (2026-12-24: 5.7 -> 3.7 ms for the surface lift of the VPL-16 sweep, one thread).
+    are cached (2026-12-24: 5.7 -> 3.7 ms for the surface lift of the VLP-16 sweep, one thread).
     """
     start = np.zeros(inf + 1, dtype=np.int64)
     for t in range(nt):
@@ -687,6 +687,8 @@ def _triangulate_split(c: NDArray[np.float64]) -> NDArray[np.int64]:
 def delaunay_2d(points: NDArray[np.float64], threads: int = 1) -> NDArray[np.int64]:
     """Delaunay triangles of (N, 2) points, as (T, 3) row indices (empty when all are collinear).
 
+    On one thread (the incremental path) each is counter-clockwise and they come by their smallest
+    index (:func:`_real_triangles`).
     ``threads`` >= 2 triangulates two halves at once when there are at least
     :data:`SPLIT_MIN_POINTS` points: the same triangles in another order (at exact ties,
     four cocircular points, possibly the other, equally valid, diagonal).
