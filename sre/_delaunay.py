@@ -901,16 +901,16 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     nx = e0y * e1z - e0z * e1y
     ny = e0z * e1x - e0x * e1z
     nz = e0x * e1y - e0y * e1x
-    twice_area = math.sqrt(nx * nx + ny * ny + nz * nz)
-    if longest > 4.0 * alpha * alpha or not twice_area > 0.0:
+    n2 = nx * nx + ny * ny + nz * nz   # |n|^2 = (2 A)^2
+    if longest > 4.0 * alpha * alpha or not n2 > 0.0:
         return False
+    # The smallest enclosing ball: on the longest side of an obtuse or right triangle (radius^2 =
+    # longest / 4 <= alpha^2, tested above); else the circumscribed one, radius^2 = (abc / 4A)^2,
+    # tested without the division (and without waiting for the root of |n|^2).
+    if alpha != math.inf and 2.0 * longest < l0 + l1 + l2 and l0 * l1 * l2 > 4.0 * alpha * alpha * n2:
+        return False
+    twice_area = math.sqrt(n2)
     use_range = vx.shape[0] > 0
-    if alpha == math.inf:              # no alpha cap (the range rule's default): no ball to measure
-        radius2 = 0.0
-    elif 2.0 * longest >= l0 + l1 + l2:  # obtuse or right: the smallest ball sits on the longest side
-        radius2 = longest / 4.0
-    else:
-        radius2 = l0 * l1 * l2 / (4.0 * twice_area * twice_area)  # (abc / 4A)^2, 2A = |n|
     gx = (points[i0, 0] + points[i1, 0] + points[i2, 0]) / 3.0
     gy = (points[i0, 1] + points[i1, 1] + points[i2, 1]) / 3.0
     gz = (points[i0, 2] + points[i1, 2] + points[i2, 2]) / 3.0
@@ -918,40 +918,48 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     sy = origin[1] - gy
     sz = origin[2] - gz
     towards = nx * sx + ny * sy + nz * sz
-    dist = max(math.sqrt(sx * sx + sy * sy + sz * sz), 1e-12)
-    if use_range:  # the veil test, as oblique as the level ground plane would be seen in that direction
-        tan2 = rp[RP_TAN0] * rp[RP_TAN0]
-        s = sz / dist                                     # sine of the depression of the line of sight
-        if rp[RP_HEIGHT] > 0.0 and s > 1e-9 and rp[RP_GROUND] > 0.0 and gz - origin[2] <= rp[RP_BAND_TOP]:
-            tan2 = max(tan2, rp[RP_GROUND] * rp[RP_GROUND] * max(1.0 - s * s, 0.0) / (s * s))
-        seen = twice_area * dist                          # |towards| >= cos(limit) |n| |sight|, squared
-        if towards * towards * (1.0 + tan2) < seen * seen:
+    if use_range:
+        # The veil test, as oblique as the level ground plane would be seen in that direction:
+        # |towards| >= cos(limit) |n| |sight|, i.e. towards^2 (1 + tan^2 limit) >= |n|^2 |sight|^2, with
+        # tan^2 limit = max(tan0^2, g^2 (1 - s^2) / s^2) where the sight's depression has sine s = sz / |sight|
+        # > 1e-9. Multiplied out by sz^2: no root and no division (their latency was half the lift's time).
+        dist2 = max(sx * sx + sy * sy + sz * sz, 1e-24)
+        tan0_2 = rp[RP_TAN0] * rp[RP_TAN0]
+        t2 = towards * towards
+        sz2 = sz * sz
+        if rp[RP_HEIGHT] > 0.0 and sz > 0.0 and sz2 > 1e-18 * dist2 and rp[RP_GROUND] > 0.0 \
+                and gz - origin[2] <= rp[RP_BAND_TOP]:
+            g2 = rp[RP_GROUND] * rp[RP_GROUND]
+            if t2 * (sz2 + max(tan0_2 * sz2, g2 * max(dist2 - sz2, 0.0))) < n2 * dist2 * sz2:
+                return False
+        elif t2 * (1.0 + tan0_2) < n2 * dist2:
             return False
         if not (_edge_ok(vx, rp, i0, i1) and _edge_ok(vx, rp, i0, i2) and _edge_ok(vx, rp, i1, i2)):
             return False
-    elif abs(towards) < cos_max_incidence * twice_area * dist:
-        return False
-    if radius2 > alpha * alpha:
+    elif abs(towards) < cos_max_incidence * twice_area * max(math.sqrt(sx * sx + sy * sy + sz * sz), 1e-12):
         return False
     a = 0.5 * twice_area
-    if rule == 1 and not (a <= max_area and math.sqrt(longest) <= max_edge):
+    s0 = math.sqrt(l0)                 # the sides; the root is monotone and correctly rounded, so the
+    s1 = math.sqrt(l1)                 # root of the longest (shortest) side is the largest (smallest) root
+    s2 = math.sqrt(l2)
+    if rule == 1 and not (a <= max_area and max(s0, s1, s2) <= max_edge):
         return False
-    if rule == 2 and not (a <= max_area or math.sqrt(min(l0, l1, l2)) <= max_edge):
+    if rule == 2 and not (a <= max_area or min(s0, s1, s2) <= max_edge):
         return False
     sign = 1.0
     r = _u(k)
     faces[r, 0] = j0
     faces[r, 1] = j1
     faces[r, 2] = j2
-    edges[r, 0] = math.sqrt(l0)
-    edges[r, 1] = math.sqrt(l1)
+    edges[r, 0] = s0
+    edges[r, 1] = s1
     if towards < 0.0:  # wind towards the sensor: swap v2 and v3
         faces[r, 1] = j2
         faces[r, 2] = j1
         sign = -1.0
-        edges[r, 0] = math.sqrt(l1)
-        edges[r, 1] = math.sqrt(l0)
-    edges[r, 2] = math.sqrt(l2)
+        edges[r, 0] = s1
+        edges[r, 1] = s0
+    edges[r, 2] = s2
     normal[r, 0] = sign * nx / twice_area
     normal[r, 1] = sign * ny / twice_area
     normal[r, 2] = sign * nz / twice_area

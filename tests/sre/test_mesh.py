@@ -190,3 +190,41 @@ def test_range_rule_table_kernel_equals_the_reference(sensor):
     d = pts - o
     tri = view_sphere_triangles(np.ascontiguousarray(d / np.linalg.norm(d, axis=1, keepdims=True)))
     np.testing.assert_allclose(rule.table(pts, o, tri, fast=True), rule.table(pts, o, tri), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("alpha", [math.inf, 0.3])
+def test_range_rule_fast_lift_equals_the_reference_face_for_face(alpha):
+    # The fast lift tests the veil limit (widened by the ground plane below the sensor) and the
+    # enclosing ball without roots or divisions; the reference with them. On a VLP-16 sweep whose
+    # directions are jittered by 1 µrad, both keep the same faces (but for a near-collinear sliver
+    # or two, where qhull's and the fast predicates may triangulate differently) with the same geometry.
+    from sre import scenes
+    from sre.mesh import EdgeRule
+    from sre.sensors import get_sensor
+
+    T = scenes.pose_matrix((0, 0, 1.7), (0, 0.05, 0))
+    scan = scenes.mixed().scan(scenes.SpinningLidar(rings=16, azimuth_step_deg=0.4), sensor_to_base=T,
+                               with_seen_area=False)
+    o = T[:3, 3]
+    pts = voxel_filter(scan.points @ T[:3, :3].T + o, 0.05).points
+    d = pts - o
+    r = np.linalg.norm(d, axis=1, keepdims=True)
+    pts = o + (d / r + np.random.default_rng(5).normal(0, 1e-6, d.shape)) * r
+    rule = EdgeRule(sampling=get_sensor("vlp16"), world_to_sensor=T[:3, :3].T, ground_height=1.7, voxel_size=0.05)
+
+    def mesh(implementation, incidence=60.0):
+        m, g = view_sphere_mesh_geometry(pts, o, alpha, incidence, implementation, (0.05, 0.5, "strict"),
+                                         edge_rule=rule)
+        return {tuple(sorted(f)): (g.area[k], g.normal[k], g.centroid[k]) for k, f in enumerate(m.faces.tolist())}
+
+    fast, ref = mesh("fast"), mesh("reference")
+    assert len(fast) > 1500
+    assert len(set(fast) ^ set(ref)) <= 2
+    for f in set(fast) & set(ref):
+        for x, y in zip(fast[f], ref[f]):
+            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
+    # the veil test is at work here: 60° keeps markedly fewer faces than 89° (where more grazing
+    # slivers, and so a few more triangulation ties, remain), on both paths alike
+    wide_fast, wide_ref = mesh("fast", 89.0), mesh("reference", 89.0)
+    assert len(wide_fast) > 1.05 * len(fast)
+    assert len(set(wide_fast) ^ set(wide_ref)) <= 0.005 * len(wide_ref)
