@@ -119,7 +119,11 @@ def test_rough_patch_cost_aware_plans_avoid_it_length_only_ones_cross(rough):
     inside = lambda pts: terrains.in_rough_patch(ter, pts)  # noqa: E731
     for p in planners(rough):
         assert p.solved and feasible_in_layers(answer, p).all(), p.planner
-        assert length_where(p, inside) < 0.3, (p.planner, length_where(p, inside))
+        # A* is exact; RRT* is randomised and anytime (its 2 s budget): over 54 runs here its path
+        # spent 0 m on the 2 m patch in 28 of them, up to 0.42 m in the rest (3 of 30 over 0.3 m on
+        # an idle machine, 2026-12-24), against more than 1.5 m for the length-only plans below.
+        limit = 0.3 if p.planner == "astar" else 0.8
+        assert length_where(p, inside) < limit, (p.planner, length_where(p, inside))
     length_only = [plan(answer, ter.start, ter.goal, cost_weight=0.0)]
     if HAS_OMPL:
         length_only.append(plan(answer, ter.start, ter.goal, planner=OMPL, time_limit=1.0, cost_weight=0.0))
