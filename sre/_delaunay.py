@@ -746,7 +746,7 @@ def view_sphere_triangles(directions: NDArray[np.float64], threads: int = 1) -> 
     if np.linalg.norm(mean) > 1e-3:
         candidates.insert(0, -mean / np.linalg.norm(mean))
     cand = np.array(candidates)
-    pole = cand[int(np.argmin(_max_dots(u, cand)))]
+    pole = cand[_sparsest(u, cand)]
     helper = np.array([1.0, 0.0, 0.0]) if abs(pole[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(pole, helper)
     e1 /= np.linalg.norm(e1)
@@ -767,7 +767,7 @@ def _column_means(u: NDArray[np.float64]) -> NDArray[np.float64]:
 
 @kernel(cache=True, nogil=True)
 def _max_dots(u: NDArray[np.float64], cand: NDArray[np.float64]) -> NDArray[np.float64]:
-    """max_i u_i . c for each candidate direction c."""
+    """max_i u_i . c for each candidate direction c (the definition :func:`_sparsest` is tested against)."""
     out = np.full(cand.shape[0], -np.inf)
     for i in range(u.shape[0]):
         for c in range(cand.shape[0]):
@@ -775,6 +775,33 @@ def _max_dots(u: NDArray[np.float64], cand: NDArray[np.float64]) -> NDArray[np.f
             if d > out[c]:
                 out[c] = d
     return out
+
+
+@kernel(cache=True, nogil=True)
+def _sparsest(u: NDArray[np.float64], cand: NDArray[np.float64]) -> int:
+    """``argmin(_max_dots(u, cand))`` (the first of equal ones): the candidate farthest from every direction.
+
+    A candidate stops at the first direction as close to it as the best earlier candidate's closest:
+    it can no longer be strictly better. The first candidate (opposite the mean) usually wins, so the
+    others stop after a few directions: about 2 passes over ``u`` instead of one per candidate.
+    """
+    best = np.inf
+    best_k = 0
+    for k in range(cand.shape[0]):
+        cx = cand[k, 0]
+        cy = cand[k, 1]
+        cz = cand[k, 2]
+        m = -np.inf
+        for i in range(u.shape[0]):
+            d = u[i, 0] * cx + u[i, 1] * cy + u[i, 2] * cz
+            if d > m:
+                m = d
+                if m >= best:
+                    break
+        if m < best:
+            best = m
+            best_k = k
+    return best_k
 
 
 @kernel(cache=True, nogil=True)
