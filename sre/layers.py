@@ -1149,6 +1149,133 @@ def step_layer(elevation: NDArray[np.floating], relief: NDArray[np.floating],
     return step
 
 
+@dataclass(frozen=True)
+class SupportLayer:
+    """Per cell (flat, ``ncell``) statistics of the support layer's samples (see :func:`support_layer`).
+
+    ``z0`` the lowest supporting sample [m] (inf: none); ``known`` whether the cell has a support-layer
+    sample; ``elevation`` their weighted mean height [m], ``slope`` the angle of their weighted mean
+    normal [deg], ``slope_max`` their faces' largest slope [deg], ``relief`` twice the weighted std of
+    their heights about their mean plane [m] (NaN, NaN, NaN and 0 where not known).
+    """
+
+    z0: NDArray[np.float64]
+    known: NDArray[np.bool_]
+    elevation: NDArray[np.float64]
+    slope: NDArray[np.float64]
+    slope_max: NDArray[np.float64]
+    relief: NDArray[np.float64]
+
+
+def support_layer(smp: "_Samples", face_slope: NDArray[np.float64], face_normal: NDArray[np.float64], ncell: int,
+                  band: float, implementation: str = "fast") -> SupportLayer:
+    """The support layer of the face samples: in each cell, the samples of supporting faces (slope <
+    :data:`SUPPORT_MAX_SLOPE_DEG`) within ``band`` [m] above the cell's lowest one.
+
+    'fast': two numba passes over the samples (:func:`_support_sums_py`, :func:`_support_relief_py`);
+    'reference': the numpy expression of the same sums. Both add in sample order, so they agree bit
+    for bit (tested); the fast one saves the dozen temporaries the numpy one allocates per sample.
+    """
+    cell, z, fidx, w, x, y = smp.cell, smp.z, smp.face, smp.weight, smp.x, smp.y
+    if implementation == "reference":
+        slope_s = np.take(face_slope, fidx)
+        support = slope_s < SUPPORT_MAX_SLOPE_DEG
+        z0 = np.full(ncell, np.inf)
+        np.minimum.at(z0, cell[support], z[support])
+        lay = np.flatnonzero(support & (z <= np.take(z0, cell) + band))     # the support layer
+        cl, wl, zl = cell[lay], w[lay], z[lay]
+        wsum = np.bincount(cl, wl, minlength=ncell)
+        known = np.bincount(cl, minlength=ncell) > 0
+        nl = np.take(face_normal, fidx[lay], axis=0)
+        nsum = [np.bincount(cl, wl * nl[:, d], minlength=ncell) for d in range(3)]
+        slope_max = np.full(ncell, -np.inf)
+        np.maximum.at(slope_max, cl, slope_s[lay])
+        zw, xw, yw = (np.bincount(cl, wl * v, minlength=ncell) for v in (zl, x[lay], y[lay]))
+    elif implementation == "fast":
+        z0 = np.full(ncell, np.inf)
+        wsum, zw, xw, yw, n0, n1, n2 = (np.zeros(ncell) for _ in range(7))
+        count = np.zeros(ncell, dtype=np.int64)
+        slope_max = np.full(ncell, -np.inf)
+        lay = np.empty(len(cell), dtype=np.int64)
+        m = _support_sums(cell, z, fidx, w, x, y, np.ascontiguousarray(face_slope, dtype=np.float64),
+                          np.ascontiguousarray(face_normal, dtype=np.float64), float(band), float(SUPPORT_MAX_SLOPE_DEG),
+                          z0, wsum, count, zw, xw, yw, n0, n1, n2, slope_max, lay)
+        lay = lay[:m]
+        known = count > 0
+        nsum = [n0, n1, n2]
+    else:
+        raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
+
+    def mean(v: NDArray[np.float64]) -> NDArray[np.float64]:
+        out = np.full(ncell, np.nan)
+        np.divide(v, wsum, out=out, where=known)
+        return out
+
+    elevation, xm, ym = mean(zw), mean(xw), mean(yw)
+    slope = np.degrees(np.arctan2(np.hypot(nsum[0], nsum[1]), nsum[2]))
+    slope[~known] = np.nan
+    slope_max[~known] = np.nan
+    # Relief: twice the weighted std of the heights about the cells' mean plane.
+    nz = np.maximum(nsum[2], 0.1 * np.sqrt(nsum[0] ** 2 + nsum[1] ** 2 + nsum[2] ** 2))   # slope <= 84°
+    gx = np.divide(nsum[0], nz, out=np.zeros(ncell), where=known)
+    gy = np.divide(nsum[1], nz, out=np.zeros(ncell), where=known)
+    if implementation == "reference":
+        cl, wl = cell[lay], w[lay]
+        resid = (z[lay] - np.take(elevation, cl) + (x[lay] - np.take(xm, cl)) * np.take(gx, cl)
+                 + (y[lay] - np.take(ym, cl)) * np.take(gy, cl))
+        rsum = np.bincount(cl, wl * resid * resid, minlength=ncell)
+    else:
+        rsum = np.zeros(ncell)
+        _support_relief(cell, z, w, x, y, lay, elevation, xm, ym, gx, gy, rsum)
+    relief = 2.0 * np.sqrt(np.divide(rsum, wsum, out=np.zeros(ncell), where=known))
+    return SupportLayer(z0=z0, known=known, elevation=elevation, slope=slope, slope_max=slope_max, relief=relief)
+
+
+def _support_sums_py(cell, z, face, w, x, y, face_slope, face_normal, band, max_slope, z0, wsum, count, zw, xw, yw,
+                     n0, n1, n2, slope_max, lay):  # pragma: no cover - compiled by numba
+    """:func:`support_layer`'s sums (the reference's ``minimum.at``, ``bincount`` and ``maximum.at``, in its
+    order): the lowest supporting sample per cell, then the support layer's sums; returns its size."""
+    ns = cell.shape[0]
+    for i in range(ns):
+        if face_slope[face[i]] < max_slope:
+            c = cell[i]
+            if z[i] < z0[c] or z[i] != z[i]:     # np.minimum: NaN wins
+                z0[c] = z[i]
+    m = 0
+    for i in range(ns):
+        f = face[i]
+        sl = face_slope[f]
+        c = cell[i]
+        if sl < max_slope and z[i] <= z0[c] + band:
+            lay[m] = i
+            m += 1
+            wi = w[i]
+            wsum[c] += wi
+            count[c] += 1
+            zw[c] += wi * z[i]
+            xw[c] += wi * x[i]
+            yw[c] += wi * y[i]
+            n0[c] += wi * face_normal[f, 0]
+            n1[c] += wi * face_normal[f, 1]
+            n2[c] += wi * face_normal[f, 2]
+            if sl > slope_max[c] or sl != sl:    # np.maximum: NaN wins
+                slope_max[c] = sl
+    return m
+
+
+def _support_relief_py(cell, z, w, x, y, lay, elevation, xm, ym, gx, gy, rsum):  # pragma: no cover - numba
+    """:func:`support_layer`'s weighted squared residuals about each cell's mean plane, in sample order."""
+    for q in range(lay.shape[0]):
+        i = lay[q]
+        c = cell[i]
+        resid = z[i] - elevation[c] + (x[i] - xm[c]) * gx[c] + (y[i] - ym[c]) * gy[c]
+        rsum[c] += w[i] * resid * resid
+
+
+_support_sums = kernel(cache=True, nogil=True)(_support_sums_py)
+_support_relief = kernel(cache=True, nogil=True)(_support_relief_py)
+
+
 def _weighted_cell_mean(ncell: int) -> Any:
     """``wmean(values, cells, weights, weight_sums, where)``: per-cell weighted mean, NaN elsewhere."""
     def wmean(values: NDArray[np.float64], c: NDArray[np.int64], wt: NDArray[np.float64],
@@ -1174,36 +1301,11 @@ def prepare_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
 
     # Support layer from the sampled mesh faces (only samples inside the grid are kept).
     smp = _sample_cells(s.vertices, s.faces, spec.sample_spacing_m, origin, r, (rows, cols), area=s.area)
-    cell, z, fidx, w = smp.cell, smp.z, smp.face, smp.weight          # fidx: face of each kept sample
-    slope_s = np.take(s.slope, fidx)
-    support = slope_s < SUPPORT_MAX_SLOPE_DEG
-    z0 = np.full(ncell, np.inf)
-    np.minimum.at(z0, cell[support], z[support])
-    lay = np.flatnonzero(support & (z <= np.take(z0, cell) + band))     # the support layer
-    cl, wl, zl = cell[lay], w[lay], z[lay]
-    wsum = np.bincount(cl, wl, minlength=ncell)
-    known = np.bincount(cl, minlength=ncell) > 0
-
-    wmean = _weighted_cell_mean(ncell)
-    elevation = wmean(zl, cl, wl, wsum, known)
-    nl = np.take(s.normal, fidx[lay], axis=0)
-    nsum = [np.bincount(cl, wl * nl[:, d], minlength=ncell) for d in range(3)]
-    slope = np.degrees(np.arctan2(np.hypot(nsum[0], nsum[1]), nsum[2]))
-    slope[~known] = np.nan
-    slope_max = np.full(ncell, -np.inf)
-    np.maximum.at(slope_max, cl, slope_s[lay])
-    slope_max[~known] = np.nan
-
-    # Relief of the support layer: twice the weighted std of its heights about its mean plane.
-    xl, yl = smp.x[lay], smp.y[lay]
-    xm, ym = wmean(xl, cl, wl, wsum, known), wmean(yl, cl, wl, wsum, known)
-    nz = np.maximum(nsum[2], 0.1 * np.sqrt(nsum[0] ** 2 + nsum[1] ** 2 + nsum[2] ** 2))   # slope <= 84°
-    gx = np.divide(nsum[0], nz, out=np.zeros(ncell), where=known)
-    gy = np.divide(nsum[1], nz, out=np.zeros(ncell), where=known)
-    resid = (zl - np.take(elevation, cl) + (xl - np.take(xm, cl)) * np.take(gx, cl)
-             + (yl - np.take(ym, cl)) * np.take(gy, cl))
-    relief = 2.0 * np.sqrt(np.divide(np.bincount(cl, wl * resid * resid, minlength=ncell), wsum,
-                                     out=np.zeros(ncell), where=known))
+    cell, z, fidx = smp.cell, smp.z, smp.face          # fidx: face of each kept sample
+    support = np.take(s.slope, fidx) < SUPPORT_MAX_SLOPE_DEG
+    sup = support_layer(smp, s.slope, s.normal, ncell, band)
+    z0, known, elevation, slope_max, relief = sup.z0, sup.known, sup.elevation, sup.slope_max, sup.relief
+    slope = sup.slope
 
     # Content: every face sample and cloud point. Overhead above z0 + gap; terrain up to it,
     # when it is not the support layer itself (above z0 + band, or a non-support face).

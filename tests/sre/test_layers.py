@@ -655,3 +655,36 @@ def test_a_long_thin_face_is_sampled_along_its_length_not_in_k_squared_pieces():
     # Every sample lies on the face (z follows the plane through it) and in order along it.
     assert np.allclose(got.z, 0.3 * (got.x + 1.5) / 3.0, atol=1e-3) and np.all(np.diff(got.x) > 0)
     assert np.all(got.top >= got.z) and np.all(got.top - got.z <= 0.3 / 31 + 1e-12)
+
+
+@pytest.mark.parametrize("case", ["scene", "random", "empty"])
+def test_support_layer_kernel_equals_the_numpy_reference_bit_for_bit(case):
+    from sre.layers import _sample_cells, support_layer
+
+    if case == "scene":
+        scan = sre.scenes.mixed().scan(sre.scenes.SpinningLidar(rings=16, azimuth_step_deg=0.4),
+                                       sensor_to_base=sre.scenes.pose_matrix((0, 0, 1.7), (0, 0.3, 0)),
+                                       with_seen_area=False)
+        a = sre.analyze(scan.points, sensor_to_base=scan.sensor_to_base)
+        verts, faces, slope, normal = a.mesh.vertices, a.mesh.faces, a.face_slope_deg, a.face_normal
+        area = a.face_area_m2
+    else:
+        rng = np.random.default_rng(11)
+        n = 0 if case == "empty" else 3000
+        verts = rng.uniform(-3, 3, (max(3, n), 3)) * [1, 1, 0.1]
+        faces = rng.integers(0, len(verts), (n // 2, 3))
+        faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])]
+        slope = rng.uniform(0, 120, len(faces))        # some beyond SUPPORT_MAX_SLOPE_DEG
+        normal = rng.normal(size=(len(faces), 3))
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        area = None
+    rows = cols = 60
+    smp = _sample_cells(verts, faces, 0.05, (-3.0, -3.0), 0.1, (rows, cols), area=area)
+    assert (len(smp.cell) > 1000) == (case != "empty")
+    fast = support_layer(smp, slope, normal, rows * cols, 0.05)
+    ref = support_layer(smp, slope, normal, rows * cols, 0.05, implementation="reference")
+    for name in ("z0", "known", "elevation", "slope", "slope_max", "relief"):
+        assert getattr(fast, name).tobytes() == getattr(ref, name).tobytes(), name
+    if case != "empty":
+        assert fast.known.sum() > 100 and np.isfinite(fast.elevation[fast.known]).all()
+        assert np.isnan(fast.elevation[~fast.known]).all() and (fast.relief[~fast.known] == 0).all()
