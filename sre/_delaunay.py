@@ -445,7 +445,8 @@ def _real_triangles(tri: NDArray[np.int64], nt: int, inf: int) -> NDArray[np.int
     A counting sort over the ``inf`` vertices, in the two passes that count and copy them anyway.
     Points in a spatially coherent order (voxel keys; face centroids in the faces' order) then give
     triangles whose vertices the next triangles reuse: the lift reads each vertex's rows while they
-    are cached (2026-12-24: 5.7 -> 3.7 ms for the surface lift of the VLP-16 sweep, one thread).
+    are cached (2026-12-24, alternated in one process, one thread, the VLP-16 sweep: the centroid
+    mesh's lift 9.6 -> 7.5 ms, the surface mesh's 5.3 -> 4.4 ms).
     """
     start = np.zeros(inf + 1, dtype=np.int64)
     for t in range(nt):
