@@ -767,20 +767,8 @@ def _column_means(u: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 @kernel(cache=True, nogil=True)
-def _max_dots(u: NDArray[np.float64], cand: NDArray[np.float64]) -> NDArray[np.float64]:
-    """max_i u_i . c for each candidate direction c (the definition :func:`_sparsest` is tested against)."""
-    out = np.full(cand.shape[0], -np.inf)
-    for i in range(u.shape[0]):
-        for c in range(cand.shape[0]):
-            d = u[i, 0] * cand[c, 0] + u[i, 1] * cand[c, 1] + u[i, 2] * cand[c, 2]
-            if d > out[c]:
-                out[c] = d
-    return out
-
-
-@kernel(cache=True, nogil=True)
 def _sparsest(u: NDArray[np.float64], cand: NDArray[np.float64]) -> int:
-    """``argmin(_max_dots(u, cand))`` (the first of equal ones): the candidate farthest from every direction.
+    """``argmin_k max_i u_i . cand_k`` (the first of equal ones): the candidate farthest from every direction.
 
     A candidate stops at the first direction as close to it as the best earlier candidate's closest:
     it can no longer be strictly better. The first candidate (opposite the mean) usually wins, so the
@@ -950,7 +938,8 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
         # The veil test, as oblique as the level ground plane would be seen in that direction:
         # |towards| >= cos(limit) |n| |sight|, i.e. towards^2 (1 + tan^2 limit) >= |n|^2 |sight|^2, with
         # tan^2 limit = max(tan0^2, g^2 (1 - s^2) / s^2) where the sight's depression has sine s = sz / |sight|
-        # > 1e-9. Multiplied out by sz^2: no root and no division (their latency was half the lift's time).
+        # > 1e-9. Multiplied out by sz^2: no root and no division, whose latency the lift waited on
+        # (2026-12-24: the lift 0.86-0.87x, every output the same).
         dist2 = max(sx * sx + sy * sy + sz * sz, 1e-24)
         tan0_2 = rp[RP_TAN0] * rp[RP_TAN0]
         t2 = towards * towards

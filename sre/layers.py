@@ -1172,6 +1172,9 @@ def support_layer(smp: "_Samples", face_slope: NDArray[np.float64], face_normal:
     """The support layer of the face samples: in each cell, the samples of supporting faces (slope <
     :data:`SUPPORT_MAX_SLOPE_DEG`) within ``band`` [m] above the cell's lowest one.
 
+    ``smp`` from :func:`_sample_cells` with its ``x`` and ``y`` (``with_xy=True``); ``face_slope`` (F,)
+    [deg] and ``face_normal`` (F, 3) of the faces it sampled.
+
     'fast': two numba passes over the samples (:func:`_support_sums_py`, :func:`_support_relief_py`);
     'reference': the numpy expression of the same sums. Both add in sample order, so they agree bit
     for bit (tested); the fast one saves the dozen temporaries the numpy one allocates per sample.

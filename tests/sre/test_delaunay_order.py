@@ -96,6 +96,11 @@ def test_triangles_come_by_smallest_vertex_and_are_delaunays(n):
     assert np.all((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) > 0)
 
 
+def _max_dots(u, cand):
+    """max_i u_i . c for each candidate c, by its definition."""
+    return (np.asarray(u) @ np.asarray(cand).T).max(axis=0)
+
+
 def test_sparsest_candidate_is_the_argmin_of_the_closest_directions():
     rng = np.random.default_rng(7)
     axes = np.array([np.eye(3)[k] * s for k in range(3) for s in (1.0, -1.0)])
@@ -104,9 +109,9 @@ def test_sparsest_candidate_is_the_argmin_of_the_closest_directions():
         u = d / np.linalg.norm(d, axis=1, keepdims=True)
         m = u.mean(axis=0)
         cand = np.vstack([-m / np.linalg.norm(m), axes])
-        assert dl._sparsest(u, cand) == int(np.argmin(dl._max_dots(u, cand)))
+        assert dl._sparsest(u, cand) == int(np.argmin(_max_dots(u, cand)))
     # ties go to the first candidate, as with argmin
     u = axes[:4]
     cand = np.vstack([axes[4], axes[5], axes[4]])
-    assert dl._max_dots(u, cand).tolist() == [0.0, 0.0, 0.0] and dl._sparsest(u, cand) == 0
+    assert _max_dots(u, cand).tolist() == [0.0, 0.0, 0.0] and dl._sparsest(u, cand) == 0
     assert dl._sparsest(u, cand[::-1].copy()) == 0
