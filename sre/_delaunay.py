@@ -355,7 +355,11 @@ def _incremental_structure(c: NDArray[np.float64]):
     _link(tri, 17, 10)
     _link(tri, 25, 18)
     nt = 4
-    stack = np.empty(1024, dtype=np.int64)
+    # The flip stack, never reassigned (a variable redefined in the loop costs numba a reference count
+    # increment and decrement per use). Each flip raises p's degree by one, so a valid triangulation
+    # never holds more than 3 + (n - 2) edges on it; deeper only on near-degenerate input with
+    # floating-point predicates, reported like an exceeded budget.
+    stack = np.empty(n + 8, dtype=np.int64)
     last = 0
     flips = 0
     max_steps = 4 * n + 64
@@ -430,7 +434,7 @@ def _incremental_structure(c: NDArray[np.float64]):
             _link(tri, fn, tfp)
             _link(tri, fp, ten)
             if sp + 2 > stack.shape[0]:
-                stack = np.concatenate((stack, np.empty(stack.shape[0], dtype=np.int64)))
+                return out, nt, -2
             stack[sp] = ep
             stack[sp + 1] = fn
             sp += 2

@@ -223,6 +223,27 @@ def test_incremental_triangulates_degenerate_point_sets(case):
         assert (nearest >= radius * (1 - 1e-9)).all()
 
 
+def test_incremental_wheel_one_insertion_flips_thousands_of_edges():
+    """A circle and its centre: the Delaunay triangles are the fan around the centre (every circle
+    triangle's circumcircle, the circle itself, holds the centre). The centre comes late in the
+    insertion order, so its one insertion flips an edge to each circle point inserted before it
+    (the flip stack is sized for the most flips one insertion can make)."""
+    from sre._delaunay import _brio_order, _triangulate_incremental
+
+    n = 6000
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    pts = np.r_[np.stack([np.cos(t), np.sin(t)], 1), [[0.0, 0.0]]]
+    order = _brio_order(np.ascontiguousarray(pts))
+    late = order[-1]                                   # put the centre where the last point is inserted
+    pts[[late, n]] = pts[[n, late]]
+    order = _brio_order(np.ascontiguousarray(pts))
+    assert np.flatnonzero(order == late)[0] > n // 3   # the centre meets thousands of circle points
+    tri, flips = _triangulate_incremental(np.ascontiguousarray(pts))
+    assert flips > n // 3
+    assert len(tri) == n and (tri == late).any(axis=1).all()
+    _assert_triangulates_hull(pts, tri, exact=False)
+
+
 @pytest.mark.parametrize("case", ["uniform", "annulus", "clustered"])
 def test_two_thread_triangulation_equals_one_thread(case, monkeypatch):
     import sre._delaunay as dl
