@@ -232,7 +232,12 @@ def _any_inside(points: NDArray[np.float64], centres: NDArray[np.float64]) -> ND
 
 
 def place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
-    """Search one mode's candidate placements on the plane (SPEC §7)."""
+    """Search one mode's candidate placements on the plane (SPEC §7).
+
+    ``params.implementation``: 'fast' tests the points in numba (:mod:`sre._placement`), 'reference'
+    with k-d trees and numpy (:func:`_any_inside`, :func:`_ground_below`, :func:`_avoidance`); the
+    results are the same exactly.
+    """
     _, b, c = mode.semi_axes
     _, y0, z0 = mode.center
     ground0 = mode.extents_min[2]
@@ -250,9 +255,15 @@ def place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
         valid &= ((centres[:, 0] - b >= plane.y_min - eps) & (centres[:, 0] + b <= plane.y_max + eps)
                   & (centres[:, 1] - c >= plane.z_min - eps) & (centres[:, 1] + c <= plane.z_max + eps))
     blocking = np.concatenate([np.reshape(q, (-1, 2)) for q in blocking])
+    fast = params.implementation == "fast"
+    if fast:   # numba: compiled on first use
+        from ._placement import any_inside, avoidance, ground_below_grid
     if len(blocking):
-        valid &= ~_any_inside(blocking / scale, centres / scale)
-    z_ground, has_ground = _ground_below(centres, b, c, pts, plane.z_min)
+        valid &= ~(any_inside if fast else _any_inside)(blocking / scale, centres / scale)
+    if fast:
+        z_ground, has_ground = ground_below_grid(pts, plane.cell_y, plane.cell_z, b, c, plane.z_min)
+    else:
+        z_ground, has_ground = _ground_below(centres, b, c, pts, plane.z_min)
     G = (centres[:, 1] - c) - z_ground
     supported = has_ground & (G <= params.max_ground_gap + 1e-9)
     ok = (valid & supported).reshape(rows, cols)
@@ -266,14 +277,17 @@ def place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
         return ModeResult(name=mode.name, semi_axes=(b, c), start=start)
     cand = centres[idx]
     F, _, _ = _fit(cand, b, c, plane.bounds)
-    A = _avoidance(cand, b, c, pts, params.safety_margin)
+    if fast:
+        A = avoidance(cand, b, c, pts, params.safety_margin, _BISECTION_STEPS)
+    else:
+        A = _avoidance(cand, b, c, pts, params.safety_margin)
     S = F - A - G[idx]
     g = plane.cell
     ring = np.maximum(np.abs(np.round((cand[:, 0] - y0) / g)), np.abs(np.round((cand[:, 1] - z0) / g)))
     dist = np.hypot(cand[:, 0] - y0, cand[:, 1] - z0)
     order = np.lexsort((dist, ring))
-    placements = tuple(Placement(y=float(cand[k, 0]), z=float(cand[k, 1]), b=b, c=c, S=float(S[k]), F=float(F[k]),
-                                 A=float(A[k]), G=float(G[idx[k]])) for k in order)
+    ys, zs, Ss, Fs, As, Gs = (v[order].tolist() for v in (cand[:, 0], cand[:, 1], S, F, A, G[idx]))
+    placements = tuple(Placement(y=y, z=z, b=b, c=c, S=s, F=f, A=a, G=gg) for y, z, s, f, a, gg in zip(ys, zs, Ss, Fs, As, Gs))
     best = max(placements, key=lambda p: p.S)  # first of equal scores = nearest to C_0
     return ModeResult(name=mode.name, semi_axes=(b, c), start=start, candidates=placements, best=best)
 

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 import sre
-from sre.ellipse import _any_inside, distance_to_ellipse, score_ellipse
+from sre._placement import any_inside, avoidance, ground_below_grid
+from sre.ellipse import _BISECTION_STEPS, _any_inside, _avoidance, _ground_below, distance_to_ellipse, place_mode, score_ellipse
 from sre.errors import InvalidInputError
 
 WORKED_PLANE = (-1.78, 1.78, 0.06, 3.51)
@@ -60,7 +61,8 @@ def test_distance_to_ellipse_against_dense_sampling():
     np.testing.assert_allclose(distance_to_ellipse(q[:, ::-1], c, b), brute, atol=1e-5)
 
 
-def test_a_placement_is_blocked_by_a_point_inside_or_on_its_ellipse():
+@pytest.mark.parametrize("inside", [_any_inside, any_inside], ids=["reference", "fast"])
+def test_a_placement_is_blocked_by_a_point_inside_or_on_its_ellipse(inside):
     # Scaled coordinates (the ellipse is the unit disc): a point on the boundary blocks it
     # (Eq. 14's "inside" includes the boundary); one just outside does not.
     centres = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [30.0, 0.0], [40.0, 0.0]])
@@ -69,7 +71,7 @@ def test_a_placement_is_blocked_by_a_point_inside_or_on_its_ellipse():
                     [20.0, -1.0],             # on the third's
                     [31.0 + 1e-9, 0.0],       # just outside the fourth
                     [45.0, 0.0]])
-    assert _any_inside(pts, centres).tolist() == [True, True, True, False, False]
+    assert inside(pts, centres).tolist() == [True, True, True, False, False]
     # Against counting the points of each unit ball (what the search did before), on random clouds.
     from scipy.spatial import cKDTree
 
@@ -78,7 +80,79 @@ def test_a_placement_is_blocked_by_a_point_inside_or_on_its_ellipse():
         p = rng.uniform(-5, 5, size=(n, 2))
         q = np.concatenate([rng.uniform(-5, 5, size=(300, 2)), p[:20] + [1.0, 0.0]])  # some exactly 1 away
         counts = cKDTree(p).query_ball_point(q, 1.0, return_length=True)
-        assert np.array_equal(_any_inside(p, q), counts > 0)
+        assert np.array_equal(inside(p, q), counts > 0)
+    # Points spread far wider than their number of unit cells (the fast path's cells grow), centres
+    # far outside all points, and no points or no centres.
+    p = np.r_[rng.uniform(-1e6, 1e6, size=(50, 2)), [[0.0, 0.0], [3e5, 0.0]]]
+    q = np.r_[p[:10] + [0.0, 0.999], p[10:20] + [0.0, 1.001], [[0.6, 0.8], [3e5 + 1.0, 0.0], [-5e6, 0.0]]]
+    counts = cKDTree(p).query_ball_point(q, 1.0, return_length=True)
+    assert np.array_equal(inside(p, q), counts > 0) and counts[:10].all() and not counts[10:20].any()
+    assert inside(np.empty((0, 2)), q).tolist() == [False] * len(q)
+    assert inside(p, np.empty((0, 2))).shape == (0,)
+
+
+def test_ground_below_grid_equals_the_reference_column_by_column():
+    # The highest point beneath each placement: |y - y_C| <= b and z <= z_C - c (1e-12 m allowance),
+    # against the reference's per-column sort, with points exactly on the band's edges and the thresholds.
+    rng = np.random.default_rng(7)
+    cell = 0.1
+    cell_y = -1.0 + (np.arange(20) + 0.5) * cell
+    cell_z = 0.0 + (np.arange(15) + 0.5) * cell
+    zz, yy = np.meshgrid(cell_z, cell_y, indexing="ij")
+    centres = np.stack([yy.ravel(), zz.ravel()], axis=1)
+    for b, c in ((0.36, 0.86), (0.4, 0.3), (0.05, 0.05)):
+        edges = np.stack([rng.choice(cell_y, 200) + rng.choice([-b - 5e-13, -b, b, b + 5e-13, b + 2e-12], 200),
+                          rng.choice(cell_z, 200) - c + rng.choice([0.0, 5e-13, 2e-12], 200)], 1)
+        for pts in (rng.uniform([-1.2, 0.1], [1.2, 1.6], size=(3000, 2)), edges, edges[:3], np.empty((0, 2))):
+            got = ground_below_grid(pts, cell_y, cell_z, b, c, 0.0)
+            ref = _ground_below(centres, b, c, pts, 0.0)
+            assert np.array_equal(got[1], ref[1]) and np.array_equal(got[0], ref[0])
+            if len(pts) == 3000:
+                assert ref[1].any() and not ref[1].all()
+
+
+@pytest.mark.parametrize("b, c", [(0.36, 0.86), (0.4, 0.3), (0.5, 0.5)])
+@pytest.mark.parametrize("delta", [0.1, 0.0, 0.35])
+def test_avoidance_kernel_equals_the_reference(b, c, delta):
+    # Eq. 20's count per centre against the k-d tree and vectorised bisection, with points placed at
+    # distance delta (+- 1e-6) from the ellipse, on it, inside it, beneath it and on the edge of "beneath".
+    rng = np.random.default_rng(int(100 * (b + c + delta)))
+    centres = rng.uniform([-1.0, 0.5], [1.0, 2.0], size=(40, 2))
+    t = rng.uniform(0, 2 * np.pi, 600)
+    on = np.stack([b * np.cos(t), c * np.sin(t)], 1)
+    normal = np.stack([c * np.cos(t), b * np.sin(t)], 1)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    off = rng.choice([0.0, delta - 1e-6, delta, delta + 1e-6, -0.05, 2 * delta + 0.01], len(t))
+    near = on + normal * off[:, None] + centres[rng.integers(0, len(centres), len(t))]
+    edge = centres[:20] + np.stack([rng.choice([-b, b], 20), np.full(20, -c - 0.01)], 1)
+    pts = np.r_[rng.uniform([-2.0, 0.0], [2.0, 3.0], size=(3000, 2)), near, edge]
+    got = avoidance(centres, b, c, pts, delta, _BISECTION_STEPS)
+    ref = _avoidance(centres, b, c, pts, delta)
+    assert np.array_equal(got, ref) and ref.sum() > len(centres)
+    assert avoidance(centres, b, c, np.empty((0, 2)), delta, _BISECTION_STEPS).tolist() == [0.0] * len(centres)
+
+
+@pytest.mark.parametrize("scene", ["doorway", "tunnel", "flat_floor", "mixed"])
+def test_place_mode_fast_equals_the_reference(scene):
+    # Every candidate, score and best placement the same on scans of the scenes (the ellipse
+    # search's numba paths against its numpy and k-d tree ones).
+    import dataclasses
+
+    from sre import scenes
+
+    make = {"doorway": lambda: scenes.doorway(width=1.0, height=2.0), "tunnel": lambda: scenes.tunnel(clearance=0.8),
+            "flat_floor": scenes.flat_floor, "mixed": scenes.mixed}[scene]
+    head = scenes.pose_matrix((0.0, 0.0, 1.7))
+    scan = make().scan(scenes.SpinningLidar(noise_m=0.01, tilts_deg=(0.0, 15.0, 30.0)), sensor_to_base=head,
+                       with_seen_area=False)
+    a = sre.analyze(scan.points, sensor_to_base=head)
+    ref = dataclasses.replace(a.params, implementation="reference")
+    found = 0
+    for mode in a.robot.modes:
+        fast = place_mode(a.plane, mode, a.params)
+        assert fast == place_mode(a.plane, mode, ref)
+        found += len(fast.candidates)
+    assert found > 0 or scene == "mixed"
 
 
 def test_bad_input():
