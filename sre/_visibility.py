@@ -69,16 +69,22 @@ class ConeCounter:
     def __init__(self, points: NDArray[np.float64], origin: NDArray[np.float64], cone_deg: float, tolerance: float,
                  implementation: str = "fast") -> None:
         self.origin = np.asarray(origin, dtype=np.float64)
-        d_pts = np.asarray(points, dtype=np.float64) - self.origin
+        self.chord = 2.0 * math.sin(math.radians(cone_deg) / 2.0)
+        self.span = int(math.floor(2.0 / self.chord)) + 3
+        self.tolerance = float(tolerance)
+        self.implementation = implementation
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if implementation == "fast" and self.span ** 3 <= _MAX_CUBES:
+            # one numba pass: the directions, their cubes and a stable counting sort by cube
+            self.sorted = _hashed_kernel(np.ascontiguousarray(pts), self.origin, self.chord, self.span)
+            self.r_pts = self.sorted[2]
+            return
+        d_pts = pts - self.origin
         r_pts = np.linalg.norm(d_pts, axis=1)
         ok = r_pts > 1e-9
         self.r_pts = r_pts[ok]
         self.u_pts = d_pts[ok] / self.r_pts[:, None]
-        self.chord = 2.0 * math.sin(math.radians(cone_deg) / 2.0)
-        self.tolerance = float(tolerance)
-        self.implementation = implementation
         if implementation == "fast" and len(self.r_pts):
-            self.span = int(math.floor(2.0 / self.chord)) + 3
             key_p = _cube_keys(self.u_pts, self.chord, self.span)
             order = np.argsort(key_p, kind="stable")
             self.sorted = (key_p[order], np.ascontiguousarray(self.u_pts[order]), np.ascontiguousarray(self.r_pts[order]))
@@ -94,7 +100,7 @@ class ConeCounter:
         farther = np.zeros(n_t, dtype=np.int64)
         if len(self.r_pts) == 0 or n_t == 0:
             return in_cone, nearer, farther, u_t
-        if self.implementation == "fast":
+        if self.implementation == "fast":   # (the returns sorted by cube, hashed at construction)
             _counts_kernel(*self.sorted, _cube_keys(u_t, self.chord, self.span), np.ascontiguousarray(u_t),
                            np.ascontiguousarray(r_t), float(self.chord), self.tolerance, self.span, in_cone, nearer,
                            farther)
@@ -106,6 +112,64 @@ class ConeCounter:
             nearer = np.bincount(owner, weights=r_hit < r_own - self.tolerance, minlength=n_t).astype(np.int64)
             farther = np.bincount(owner, weights=r_hit > r_own + self.tolerance, minlength=n_t).astype(np.int64)
         return in_cone, nearer, farther, u_t
+
+
+#: Most cubes (``span ** 3``) for the counting sort of :func:`_hashed_py` (one int64 each); narrower
+#: cones fall back to numpy's sort. A 2-degree cone has 61^3 = 227k.
+_MAX_CUBES = 1 << 24
+
+
+def _hashed_py(points, origin, chord, span):  # pragma: no cover - compiled by numba
+    """(keys, u, r) of the returns more than 1e-9 m from ``origin``, sorted by cube key (stable): the
+    numpy expressions of the reference path term for term (norm, then division, floor, key)."""
+    n = points.shape[0]
+    d = np.empty((n, 3))
+    r = np.empty(n)
+    m = 0
+    for i in range(n):
+        dx = points[i, 0] - origin[0]
+        dy = points[i, 1] - origin[1]
+        dz = points[i, 2] - origin[2]
+        ri = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if ri > 1e-9:
+            d[m, 0] = dx
+            d[m, 1] = dy
+            d[m, 2] = dz
+            r[m] = ri
+            m += 1
+    half = span // 2
+    key = np.empty(m, dtype=np.int64)
+    u = np.empty((m, 3))
+    start = np.zeros(span * span * span + 1, dtype=np.int64)
+    for i in range(m):
+        ux = d[i, 0] / r[i]
+        uy = d[i, 1] / r[i]
+        uz = d[i, 2] / r[i]
+        u[i, 0] = ux
+        u[i, 1] = uy
+        u[i, 2] = uz
+        k = ((int(math.floor(ux / chord)) + half) * span + int(math.floor(uy / chord)) + half) * span \
+            + int(math.floor(uz / chord)) + half
+        key[i] = k
+        start[k + 1] += 1
+    for c in range(span * span * span):
+        start[c + 1] += start[c]
+    keys = np.empty(m, dtype=np.int64)
+    u_sorted = np.empty((m, 3))
+    r_sorted = np.empty(m)
+    for i in range(m):
+        k = key[i]
+        j = start[k]
+        start[k] = j + 1
+        keys[j] = k
+        u_sorted[j, 0] = u[i, 0]
+        u_sorted[j, 1] = u[i, 1]
+        u_sorted[j, 2] = u[i, 2]
+        r_sorted[j] = r[i]
+    return keys, u_sorted, r_sorted
+
+
+_hashed_kernel = kernel(cache=True, nogil=True)(_hashed_py)
 
 
 def _cube_keys(u: NDArray[np.float64], chord: float, span: int) -> NDArray[np.int64]:

@@ -56,6 +56,30 @@ def test_the_fast_counts_equal_the_reference(n, t, cone_deg, seed):
         assert a.dtype == b.dtype and np.array_equal(a, b)
 
 
+@pytest.mark.parametrize("cone_deg", [2.0, 30.0])
+def test_the_returns_hashed_in_one_pass_equal_numpys_sort(cone_deg):
+    # The fast counter's returns (cube keys, directions, ranges) in one numba pass with a counting sort:
+    # bit for bit numpy's norm, division, floor and stable argsort. A return at the origin is dropped.
+    from sre._visibility import _MAX_CUBES, _cube_keys, _hashed_kernel
+
+    rng = np.random.default_rng(5)
+    origin = np.array([0.3, -0.2, 1.7])
+    pts = origin + rng.normal(size=(50_000, 3)) * rng.uniform(0.1, 50.0, size=(50_000, 1))
+    pts[:5000] = np.round(pts[:5000], 1)                     # ties on cube faces
+    pts[7] = origin
+    counter = ConeCounter(pts, origin, cone_deg, 0.1, "fast")
+    assert counter.span ** 3 <= _MAX_CUBES
+    d = pts - origin
+    r = np.linalg.norm(d, axis=1)
+    ok = r > 1e-9
+    u = d[ok] / r[ok][:, None]
+    key = _cube_keys(u, counter.chord, counter.span)
+    order = np.argsort(key, kind="stable")
+    got = _hashed_kernel(pts, origin, counter.chord, counter.span)
+    assert [a.tobytes() for a in got] == [a.tobytes() for a in (key[order], u[order], r[ok][order])]
+    assert len(got[2]) == len(pts) - 1
+
+
 @pytest.mark.parametrize("implementation", ["fast", "reference"])
 def test_one_counter_answers_several_target_sets_as_separate_counts_do(implementation):
     rng = np.random.default_rng(7)
