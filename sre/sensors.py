@@ -494,6 +494,12 @@ def _azimuth_step_deg(az: NDArray[np.float64], el: NDArray[np.float64]) -> float
     return float(np.median(d)) if d.size >= 20 else None
 
 
+def _sorted_median(x: NDArray[np.float64], a: int, b: int) -> float:
+    """``np.median(x[a:b])`` of an ascending ``x`` (b > a): its middle element, or the mean of the middle two."""
+    m = a + (b - a) // 2
+    return float(x[m]) if (b - a) % 2 else float((x[m - 1] + x[m]) / 2.0)
+
+
 def estimate_sensor(directions_sensor: NDArray[np.float64]) -> SensorModel:
     """A model of the sensor from its (N, 3) return directions (or positions) in the sensor frame.
 
@@ -540,9 +546,9 @@ def estimate_sensor(directions_sensor: NDArray[np.float64]) -> SensorModel:
     rings: list[float] = []
     e = span[0]
     while e <= span[1] + 1e-9 and len(rings) < 1024:
-        g = float(med[int(np.clip(np.floor(e) - lo_b, 0, med.size - 1))])
+        g = float(med[min(max(math.floor(e) - lo_b, 0), med.size - 1)])
         a, b = np.searchsorted(el_sorted, [e - 0.5 * g, e + 0.5 * g])
-        e_ring = float(np.median(el_sorted[a:b])) if b > a else e
+        e_ring = _sorted_median(el_sorted, int(a), int(b)) if b > a else e
         if rings and e_ring <= rings[-1] + 0.25 * g:
             e_ring = e
         rings.append(e_ring)
