@@ -898,7 +898,8 @@ def _edge_ok(vx, rp, i, j) -> bool:
 @kernel(cache=True, nogil=True, inline="always")
 def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_edge, rule, faces, normal, area,
               centroid, edges, k, vx, rp) -> bool:
-    """Test triangle t and, when kept, write it at row k of the outputs (``vx`` empty: no range rule)."""
+    """Test triangle t and, when kept, write it at row k of the outputs (``vx`` empty: no range rule;
+    ``area`` empty: its face only)."""
     j0 = tri[_u(t), 0]
     j1 = tri[_u(t), 1]
     j2 = tri[_u(t), 2]
@@ -972,14 +973,14 @@ def _lift_one(points, tri, t, origin, alpha, cos_max_incidence, max_area, max_ed
     faces[r, 0] = j0
     faces[r, 1] = j1
     faces[r, 2] = j2
-    edges[r, 0] = s0
-    edges[r, 1] = s1
     if towards < 0.0:  # wind towards the sensor: swap v2 and v3
         faces[r, 1] = j2
         faces[r, 2] = j1
         sign = -1.0
-        edges[r, 0] = s1
-        edges[r, 1] = s0
+    if area.shape[0] == 0:             # the faces only (no geometry asked for)
+        return True
+    edges[r, 0] = s0 if sign > 0.0 else s1
+    edges[r, 1] = s1 if sign > 0.0 else s0
     edges[r, 2] = s2
     normal[r, 0] = sign * nx / twice_area
     normal[r, 1] = sign * ny / twice_area
@@ -1024,35 +1025,41 @@ def _lift_concatenate(faces: NDArray[np.int64], normal: NDArray[np.float64], are
     # Concatenate the blocks in place, in order: a row only moves down (dst <= src), so copying
     # block by block, row by row, never overwrites a row not yet copied. No second set of
     # arrays: the largest mesh (the centroid mesh at 1M points) peaked here at twice its size.
+    geometry = area.shape[0] > 0
     for blk in range(1, n_blocks):
         src = blk * _LIFT_BLOCK
         for r in range(kept[blk + 1] - kept[blk]):
             dst = kept[blk] + r
-            area[dst] = area[src + r]
             for q in range(3):
                 faces[dst, q] = faces[src + r, q]
-                normal[dst, q] = normal[src + r, q]
-                centroid[dst, q] = centroid[src + r, q]
-                edges[dst, q] = edges[src + r, q]
+            if geometry:
+                area[dst] = area[src + r]
+                for q in range(3):
+                    normal[dst, q] = normal[src + r, q]
+                    centroid[dst, q] = centroid[src + r, q]
+                    edges[dst, q] = edges[src + r, q]
     return kept[n_blocks]
 
 
 def _lift(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64], alpha: float,
           cos_max_incidence: float, max_area: float, max_edge: float, rule: int, vx: NDArray[np.float64],
-          rp: NDArray[np.float64]):
-    """Lift and filter the triangles in blocks of :data:`_LIFT_BLOCK` on the kernel threads, then concatenate."""
+          rp: NDArray[np.float64], geometry: bool = True):
+    """Lift and filter the triangles in blocks of :data:`_LIFT_BLOCK` on the kernel threads, then concatenate
+    (``geometry`` False: the faces only, the other four arrays empty)."""
     n = tri.shape[0]
+    g = n if geometry else 0
     faces = np.empty((n, 3), dtype=np.int64)
-    normal = np.empty((n, 3))
-    area = np.empty(n)
-    centroid = np.empty((n, 3))
-    edges = np.empty((n, 3))
+    normal = np.empty((g, 3))
+    area = np.empty(g)
+    centroid = np.empty((g, 3))
+    edges = np.empty((g, 3))
     n_blocks = (n + _LIFT_BLOCK - 1) // _LIFT_BLOCK
     kept = np.zeros(n_blocks + 1, dtype=np.int64)
     parallel_for(_lift_blocks, n_blocks, points, tri, origin, float(alpha), float(cos_max_incidence), float(max_area),
                  float(max_edge), int(rule), vx, rp, faces, normal, area, centroid, edges, kept, grain=1)
     m = _lift_concatenate(faces, normal, area, centroid, edges, kept)
-    return faces[:m], normal[:m], area[:m], centroid[:m], edges[:m]
+    g = m if geometry else 0
+    return faces[:m], normal[:g], area[:g], centroid[:g], edges[:g]
 
 
 #: ``rule`` codes of :func:`lift_and_filter`: no refinement, SPEC §2 'strict', the paper's literal rule.
@@ -1183,7 +1190,7 @@ _NO_RULE = np.zeros(8)
 def lift_and_filter(points: NDArray[np.float64], tri: NDArray[np.int64], origin: NDArray[np.float64],
                     alpha: float, cos_max_incidence: float, max_area: float = math.inf, max_edge: float = math.inf,
                     rule: str | None = None, table: NDArray[np.float64] | None = None,
-                    rule_params: NDArray[np.float64] | None = None):
+                    rule_params: NDArray[np.float64] | None = None, geometry: bool = True):
     """One pass over view-sphere triangles lifted to 3-D: keep, orient, measure and refine (see sre.mesh).
 
     A triangle is kept when its area is > 0, the radius of its smallest enclosing ball is
@@ -1193,11 +1200,12 @@ def lift_and_filter(points: NDArray[np.float64], tri: NDArray[np.int64], origin:
     ``table`` (:data:`VX_COLUMNS` columns) and ``rule_params`` (``RP_*`` entries), each edge
     must also pass it and the incidence limit follows the ground plane (sre.mesh). Returns
     (faces, normal, area, centroid, edges) of the kept triangles, as
-    :func:`sre.mesh.face_geometry` defines them.
+    :func:`sre.mesh.face_geometry` defines them; with ``geometry`` False the faces alone (the
+    other four empty, never written: the centroid mesh needs only its faces).
     """
     if rule not in REFINE_RULES:
         raise ValueError(f"`refine_rule` must be 'strict' or 'paper', got {rule!r}")
     vx = _NO_TABLE if table is None else np.ascontiguousarray(table, dtype=np.float64)
     rp = _NO_RULE if rule_params is None else np.ascontiguousarray(rule_params, dtype=np.float64)
     return _lift(points, tri, origin, alpha, cos_max_incidence, float(max_area), float(max_edge), REFINE_RULES[rule],
-                 vx, rp)
+                 vx, rp, geometry)

@@ -309,10 +309,12 @@ def _enclosing_radius(edges: NDArray[np.float64], area: NDArray[np.float64]) -> 
 
 def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
                      max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast",
-                     edge_rule: EdgeRule | None = None) -> Mesh:
-    """Single-sheet mesh of points seen from ``origin`` (see :func:`view_sphere_mesh_geometry`)."""
-    return view_sphere_mesh_geometry(points, origin, alpha, max_incidence_deg, implementation,
-                                     edge_rule=edge_rule)[0]
+                     refine: tuple[float, float, Literal["strict", "paper"]] | None = None, threads: int = 1,
+                     edge_rule: EdgeRule | Callable[[], EdgeRule | None] | None = None) -> Mesh:
+    """Single-sheet mesh of points seen from ``origin``: :func:`view_sphere_mesh_geometry`'s mesh, the
+    same faces, without their geometry (the fast path then never computes it: the centroid mesh's
+    lift writes 3 of its 13 numbers per face)."""
+    return _mesh(points, origin, alpha, max_incidence_deg, implementation, refine, threads, edge_rule, False)[0]
 
 
 def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
@@ -355,6 +357,16 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
     FaceGeometry
         Of the returned faces (normals towards ``origin``).
     """
+    mesh, geo = _mesh(points, origin, alpha, max_incidence_deg, implementation, refine, threads, edge_rule, True)
+    assert geo is not None
+    return mesh, geo
+
+
+def _mesh(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float, max_incidence_deg: float,
+          implementation: str, refine: tuple[float, float, Literal["strict", "paper"]] | None, threads: int,
+          edge_rule: EdgeRule | Callable[[], EdgeRule | None] | None, geometry: bool
+          ) -> tuple[Mesh, FaceGeometry | None]:
+    """:func:`view_sphere_mesh_geometry`; ``geometry`` False: the fast path's geometry not computed (None)."""
     pts = np.asarray(points, dtype=np.float64)
     o = np.asarray(origin, dtype=np.float64)
     no_face = np.empty((0, 3), dtype=np.int64)
@@ -396,9 +408,9 @@ def view_sphere_mesh_geometry(points: NDArray[np.float64], origin: NDArray[np.fl
         if edge_rule is not None:
             table, rp = edge_rule.table(pts, o, tri, fast=True), edge_rule.params(max_incidence_deg)
         faces, normal, area, centroid, edges = lift_and_filter(pts, np.ascontiguousarray(tri), o, float(alpha),
-                                                               cos_inc, max_area, max_edge, rule, table, rp)
-        return Mesh(vertices=pts, faces=faces), FaceGeometry(normal=normal, area=area, centroid=centroid,
-                                                             edges=edges)
+                                                               cos_inc, max_area, max_edge, rule, table, rp, geometry)
+        return Mesh(vertices=pts, faces=faces), (FaceGeometry(normal=normal, area=area, centroid=centroid, edges=edges)
+                                                 if geometry else None)
     # Cheap pre-filter: a triangle within an α-ball has no side longer than 2α.
     v = pts[tri]
     longest2 = np.maximum(np.maximum(((v[:, 1] - v[:, 0]) ** 2).sum(1), ((v[:, 2] - v[:, 0]) ** 2).sum(1)),

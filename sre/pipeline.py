@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .ellipse import ModeResult, place_mode
 from .errors import EmptyCloudError, InvalidInputError
-from .mesh import Mesh, view_sphere_mesh_geometry
+from .mesh import Mesh, view_sphere_mesh, view_sphere_mesh_geometry
 from .params import Params
 from .plane import FieldOfView, VirtualPlane, virtual_plane
 from .report import build_report, surface_report
@@ -275,9 +275,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     def centroid_mesh(centroid: NDArray[np.float64], c_rule: Any) -> Mesh:
         with clock.stage("roughness"):
             c_edge = 2.0 * p.centroid_alpha_m if p.max_face_edge is None else p.max_face_edge
-            return view_sphere_mesh_geometry(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg,
-                                             p.implementation, (p.face_area_limit, c_edge, p.refine_rule),
-                                             threads=p.threads - 1, edge_rule=c_rule)[0]
+            return view_sphere_mesh(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg, p.implementation,
+                                    (p.face_area_limit, c_edge, p.refine_rule), threads=p.threads - 1, edge_rule=c_rule)
 
     # The virtual plane and the ellipses need only the cloud, the centroid mesh only the face
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and

@@ -228,3 +228,26 @@ def test_range_rule_fast_lift_equals_the_reference_face_for_face(alpha):
     wide_fast, wide_ref = mesh("fast", 89.0), mesh("reference", 89.0)
     assert len(wide_fast) > 1.05 * len(fast)
     assert len(set(wide_fast) ^ set(wide_ref)) <= 0.005 * len(wide_ref)
+    # The mesh alone (what the centroid mesh asks for): the same faces, in the same order and winding,
+    # with its lift writing no geometry.
+    only = view_sphere_mesh(pts, o, alpha, 60.0, "fast", (0.05, 0.5, "strict"), edge_rule=rule)
+    full = view_sphere_mesh_geometry(pts, o, alpha, 60.0, "fast", (0.05, 0.5, "strict"), edge_rule=rule)[0]
+    assert only.faces.tobytes() == full.faces.tobytes() and only.vertices is full.vertices
+
+
+def test_the_faces_only_lift_keeps_the_faces_of_the_full_lift():
+    # Across the blocks the parallel lift compacts (more triangles than one block) and with no rule.
+    from sre._delaunay import _LIFT_BLOCK, lift_and_filter, view_sphere_triangles
+
+    rng = np.random.default_rng(9)
+    pts = rng.normal(size=(3 * _LIFT_BLOCK // 2, 3)) * [6.0, 6.0, 0.3] + [0.0, 0.0, -1.5]
+    o = np.zeros(3)
+    d = pts - o
+    tri = view_sphere_triangles(np.ascontiguousarray(d / np.linalg.norm(d, axis=1, keepdims=True)))
+    assert len(tri) > 2 * _LIFT_BLOCK
+    tri[::2] = tri[::2, ::-1].copy()            # half of them wound the other way: the lift turns those
+    for args in ((0.4, 0.0), (0.4, 0.2, 0.05, 0.3, "strict"), (math.inf, 0.5)):
+        full = lift_and_filter(pts, tri, o, *args)
+        only = lift_and_filter(pts, tri, o, *args, geometry=False)
+        assert only[0].tobytes() == full[0].tobytes() and 0 < len(full[0]) < len(tri)
+        assert [a.shape for a in only[1:]] == [(0, 3), (0,), (0, 3), (0, 3)]
