@@ -312,13 +312,14 @@ def _locate(c: NDArray[np.float64], tri: NDArray[np.int64], inf: int, px: float,
 
 
 @kernel(cache=True, nogil=True)
-def _incremental_structure(c: NDArray[np.float64]):
+def _incremental_structure(c: NDArray[np.float64], work: NDArray[np.int64]):
     """Delaunay triangulation of (N, 2) points closed by the infinite vertex N.
 
     Returns (tri, nt, status): the triangles in the 8-slot layout above, their count, and the
     number of flips (>= 0), or 0 with nt = 0 when all points are collinear, or < 0 when a walk
     or the flips exceeded their budget (only possible on near-degenerate input with
-    floating-point predicates).
+    floating-point predicates). ``tri`` is the start of ``work`` when that holds the
+    :func:`work_size` of N entries (a buffer used again: :func:`_triangulate_any`), else new.
     """
     n = c.shape[0]
     inf = n
@@ -343,7 +344,11 @@ def _incremental_structure(c: NDArray[np.float64]):
     if _ccw(c[_u(p0), 0], c[_u(p0), 1], c[_u(p1), 0], c[_u(p1), 1], c[_u(p2), 0], c[_u(p2), 1]) < 0.0:
         p1, p2 = p2, p1
     cap = 2 * n + 8
-    tri = np.full(8 * cap, -1, dtype=np.int64)
+    if work.shape[0] >= 8 * cap:
+        tri = work[:8 * cap]
+        tri[:] = -1
+    else:
+        tri = np.full(8 * cap, -1, dtype=np.int64)
     tri[_u(0)] = p0; tri[_u(1)] = p1; tri[_u(2)] = p2  # noqa: E702
     tri[_u(8)] = p1; tri[_u(9)] = p0; tri[_u(10)] = inf  # noqa: E702
     tri[_u(16)] = p2; tri[_u(17)] = p1; tri[_u(18)] = inf  # noqa: E702
@@ -478,8 +483,20 @@ def _real_triangles(tri: NDArray[np.int64], nt: int, inf: int) -> NDArray[np.int
 @kernel(cache=True, nogil=True)
 def _triangulate_incremental(c: NDArray[np.float64]) -> tuple[NDArray[np.int64], int]:
     """Delaunay triangles (T, 3) of (N, 2) points by incremental insertion, and the flip count (< 0: failed)."""
-    tri, nt, status = _incremental_structure(c)
+    tri, nt, status = _incremental_structure(c, np.empty(0, dtype=np.int64))
     return _real_triangles(tri, nt, c.shape[0]), status
+
+
+@kernel(cache=True, nogil=True)
+def _triangulate_in(c: NDArray[np.float64], work: NDArray[np.int64]) -> tuple[NDArray[np.int64], int]:
+    """:func:`_triangulate_incremental` with its working triangles in ``work`` (:func:`work_size` entries)."""
+    tri, nt, status = _incremental_structure(c, work)
+    return _real_triangles(tri, nt, c.shape[0]), status
+
+
+def work_size(n: int) -> int:
+    """Entries of the incremental triangulation's working array for n points (8 slots per triangle)."""
+    return 8 * (2 * n + 8)
 
 
 # --------------------------------------------------------------------------- two halves on two threads
@@ -516,7 +533,7 @@ def _half(c, gidx, m, side, tol):
     """DT of one half, then per triangle: safe (circumdisk strictly on its own side of x = m, by tol);
     per vertex: in S (a vertex of an unsafe or infinite triangle) and one incident triangle;
     and the safe triangles in global ids."""
-    tri, nt, status = _incremental_structure(c)
+    tri, nt, status = _incremental_structure(c, np.empty(0, dtype=np.int64))
     n = c.shape[0]
     inf = n
     safe = np.zeros(nt, dtype=np.bool_)
@@ -677,7 +694,7 @@ def _triangulate_split(c: NDArray[np.float64]) -> NDArray[np.int64]:
         return _triangulate_any(c)
     gS = np.concatenate([gA[sA], gB[sB]])
     gS.sort()
-    triS, ntS, stS = _incremental_structure(np.ascontiguousarray(c[gS]))
+    triS, ntS, stS = _incremental_structure(np.ascontiguousarray(c[gS]), np.empty(0, dtype=np.int64))
     if stS < 0:
         return _triangulate_any(c)
     X, hull, ok = _stitch(c, cA, gA, triA, safeA, vtA, cB, gB, triB, safeB, vtB, gS, triS, ntS, m, tol)
@@ -717,8 +734,12 @@ def _triangulate_threads(pts: NDArray[np.float64], threads: int) -> NDArray[np.i
 
 
 def _triangulate_any(pts: NDArray[np.float64]) -> NDArray[np.int64]:
-    """Incremental insertion; qhull (scipy) if it reports a failure."""
-    tri, flips = _triangulate_incremental(pts)
+    """Incremental insertion (its working triangles in a reused buffer: :func:`sre.allocator.scratch`);
+    qhull (scipy) if it reports a failure."""
+    from .allocator import scratch
+
+    with scratch(work_size(len(pts))) as work:
+        tri, flips = _triangulate_in(pts, work)
     return tri if flips >= 0 else _triangulate_qhull(pts)
 
 

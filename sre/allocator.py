@@ -17,15 +17,26 @@ sweep -4 %, 1M points no change; peak RSS at 1M unchanged (1037 vs 1033 MB above
 It is a process-wide setting, so the library never makes it on import: ``sre``'s command
 line and the service's workers call :func:`retain_freed_memory` at start; a program that
 analyses many scans can do the same (or set ``MALLOC_TOP_PAD_`` in its environment).
+
+Without it, the largest working arrays still need not be faulted in afresh for every scan:
+:func:`scratch` lends a buffer that the next caller gets again (the triangulations' working
+triangles, 64 bytes per triangle: 9.7 MB for the 30k sweep's two meshes; measured 2026-12-24,
+alternating processes, 4,750 page faults per analysis against 6,550-6,950 before). At most :data:`SCRATCH_KEEP` buffers of up to
+:data:`SCRATCH_MAX_BYTES` each stay between calls; :func:`release_freed_memory` drops them.
 """
 
 from __future__ import annotations
 
 import ctypes
 import sys
-from typing import Any
+import threading
+from contextlib import contextmanager
+from typing import Any, Iterator
 
-__all__ = ["DEFAULT_PAD_BYTES", "retain_freed_memory", "release_freed_memory"]
+import numpy as np
+
+__all__ = ["DEFAULT_PAD_BYTES", "SCRATCH_KEEP", "SCRATCH_MAX_BYTES", "retain_freed_memory", "release_freed_memory",
+           "scratch"]
 
 DEFAULT_PAD_BYTES = 64 * 2**20
 """Freed memory kept per heap [bytes]: more than one 30k-point analysis churns through."""
@@ -59,6 +70,39 @@ def retain_freed_memory(pad_bytes: int = DEFAULT_PAD_BYTES) -> bool:
     return bool(lib is not None and lib.mallopt(_M_TOP_PAD, int(pad_bytes)) == 1)
 
 
+#: Buffers :func:`scratch` keeps between calls (one per mesh of an analysis).
+SCRATCH_KEEP = 2
+#: Largest buffer :func:`scratch` keeps [bytes] (a 125k-point triangulation's; larger ones are freed).
+SCRATCH_MAX_BYTES = 16 * 2**20
+_scratch_lock = threading.Lock()
+_scratch: list[np.ndarray] = []
+
+
+@contextmanager
+def scratch(n: int) -> Iterator[np.ndarray]:
+    """An int64 working array of at least `n` entries (contents undefined), for the ``with`` block only.
+
+    The smallest kept buffer that is large enough, else a new one (an eighth larger, so that the
+    next, slightly larger scan fits it too); given back for the next caller at the end of the block.
+    Thread-safe: concurrent blocks get different buffers. Nothing of it may outlive the block.
+    """
+    buf = None
+    with _scratch_lock:
+        fits = [i for i, b in enumerate(_scratch) if b.shape[0] >= n]
+        if fits:
+            buf = _scratch.pop(min(fits, key=lambda i: _scratch[i].shape[0]))
+    if buf is None:
+        buf = np.empty(max(n + n // 8, 1), dtype=np.int64)
+    try:
+        yield buf
+    finally:
+        if buf.nbytes <= SCRATCH_MAX_BYTES:
+            with _scratch_lock:
+                _scratch.append(buf)
+                _scratch.sort(key=lambda b: b.shape[0])
+                del _scratch[:-SCRATCH_KEEP]        # keep the largest
+
+
 def release_freed_memory(keep_bytes: int = 0) -> bool:
     """Return freed memory to the system now, keeping `keep_bytes` [bytes] at the top of the heap.
 
@@ -66,7 +110,11 @@ def release_freed_memory(keep_bytes: int = 0) -> bool:
     freed beneath a block still in use), pad or not: how much of a job's freed memory stays
     mapped therefore depends on the heap's layout.
 
+    Also drops the buffers :func:`scratch` keeps.
+
     Returns True where some memory was released (glibc ``malloc_trim``), False otherwise.
     """
+    with _scratch_lock:
+        _scratch.clear()
     lib = _glibc()
     return bool(lib is not None and lib.malloc_trim(max(0, int(keep_bytes))) == 1)

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sre.allocator import DEFAULT_PAD_BYTES, _glibc, retain_freed_memory
@@ -64,3 +65,49 @@ def test_the_pad_must_fit_the_c_int_mallopt_takes():
         retain_freed_memory(-1)
     with pytest.raises(ValueError):
         retain_freed_memory(2**31)
+
+
+def test_scratch_lends_the_same_buffer_again_and_keeps_only_a_few_small_ones():
+    import threading
+
+    from sre import allocator
+
+    allocator.release_freed_memory()
+    with allocator.scratch(1000) as a:
+        assert a.dtype == np.int64 and a.shape[0] >= 1000
+        with allocator.scratch(1000) as b:            # in use: another buffer
+            assert b is not a
+    with allocator.scratch(900) as c, allocator.scratch(900) as d:
+        assert {id(c), id(d)} == {id(a), id(b)}      # both lent again, no new one
+    with allocator.scratch(5000) as e:                # none large enough: a new one
+        assert e.shape[0] >= 5000 and e is not a and e is not b
+    assert len(allocator._scratch) == allocator.SCRATCH_KEEP   # the largest kept
+    with allocator.scratch(allocator.SCRATCH_MAX_BYTES // 8 + 1) as big:
+        pass
+    assert all(x is not big for x in allocator._scratch)       # too large to keep
+    seen = []
+    def lend():
+        with allocator.scratch(100) as x:
+            seen.append(id(x))
+            barrier.wait()
+    barrier = threading.Barrier(3)
+    threads = [threading.Thread(target=lend) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(set(seen)) == 3                         # concurrent blocks never share one
+    allocator.release_freed_memory()
+    assert allocator._scratch == []
+
+
+def test_a_triangulation_in_a_lent_buffer_equals_a_fresh_one():
+    from sre import allocator
+    from sre._delaunay import _triangulate_any, _triangulate_incremental
+
+    rng = np.random.default_rng(4)
+    allocator.release_freed_memory()
+    for n in (5000, 300, 5000, 20):                   # the buffer holds the last, larger triangulation's slots
+        pts = rng.uniform(0, 1, size=(n, 2))
+        assert _triangulate_any(pts).tobytes() == _triangulate_incremental(pts)[0].tobytes()
+    assert allocator._scratch
