@@ -35,6 +35,17 @@ __all__ = ["any_inside", "avoidance", "ground_below_grid"]
 _CELLS_PER_POINT = 4
 
 
+@kernel(cache=True, nogil=True, inline="always")
+def _clamped_cell(f: float, n: int) -> int:
+    """The cell [0, n) of a point f cells from the grid's corner (NaN or beyond: the nearest end)."""
+    f = math.floor(f)
+    if not f >= 0.0:
+        return 0
+    if f >= n - 1:
+        return n - 1
+    return int(f)
+
+
 @kernel(cache=True, nogil=True)
 def _buckets(px: NDArray[np.float64], py: NDArray[np.float64], edge: float):
     """(x0, y0, cell, nx, ny, start, rows): the points in square cells of edge >= ``edge``, row-major over
@@ -52,15 +63,19 @@ def _buckets(px: NDArray[np.float64], py: NDArray[np.float64], edge: float):
         y1 = max(y1, py[i])
     cell = edge
     limit = _CELLS_PER_POINT * m + 1024
-    while (math.floor((x1 - x0) / cell) + 1.0) * (math.floor((y1 - y0) / cell) + 1.0) > limit:
-        cell *= 2.0
-    nx = int(math.floor((x1 - x0) / cell)) + 1
-    ny = int(math.floor((y1 - y0) / cell)) + 1
+    if not (x1 - x0 < 1e300 and y1 - y0 < 1e300):   # not finite (or near overflow): one cell holds all
+        cell = math.inf
+        nx = ny = 1
+    else:
+        while (math.floor((x1 - x0) / cell) + 1.0) * (math.floor((y1 - y0) / cell) + 1.0) > limit:
+            cell *= 2.0
+        nx = int(math.floor((x1 - x0) / cell)) + 1
+        ny = int(math.floor((y1 - y0) / cell)) + 1
     start = np.zeros(nx * ny + 1, dtype=np.int64)
     key = np.empty(m, dtype=np.int64)
     for i in range(m):
-        ci = min(int(math.floor((px[i] - x0) / cell)), nx - 1)
-        cj = min(int(math.floor((py[i] - y0) / cell)), ny - 1)
+        ci = _clamped_cell((px[i] - x0) / cell, nx)
+        cj = _clamped_cell((py[i] - y0) / cell, ny)
         key[i] = ci * ny + cj
         start[key[i] + 1] += 1
     for c in range(nx * ny):
@@ -146,7 +161,7 @@ def _within(ry: float, rz: float, b: float, c: float, delta: float, r0: float, s
     z0 = y0 / e0
     z1 = y1 / e1
     g = z0 * z0 + z1 * z1 - 1.0
-    if not g > 0.0:
+    if g <= 0.0:
         return 0.0 <= delta
     rho = math.sqrt(g + 1.0)
     if e1 * (rho - 1.0) > delta * (1.0 + _SURE) + 1e-12:
@@ -197,7 +212,7 @@ def _avoidance_kernel(pts: NDArray[np.float64], cand: NDArray[np.float64], b: fl
                     r = rows[t]
                     dx = px[r] - qx
                     dy = py[r] - qy
-                    if dx * dx + dy * dy > reach2:
+                    if not dx * dx + dy * dy <= reach2:   # (NaN: not near)
                         continue
                     ry = pts[r, 0] - cy
                     rz = pts[r, 1] - cz

@@ -74,11 +74,14 @@ class ConeCounter:
         self.tolerance = float(tolerance)
         self.implementation = implementation
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        if implementation == "fast" and self.span ** 3 <= _MAX_CUBES:
-            # one numba pass: the directions, their cubes and a stable counting sort by cube
-            self.sorted = _hashed_kernel(np.ascontiguousarray(pts), self.origin, self.chord, self.span)
-            self.r_pts = self.sorted[2]
-            return
+        if implementation == "fast" and self.chord > 0 and 0 < self.span ** 3 <= _MAX_CUBES:
+            # one numba pass: the directions, their cubes and a stable counting sort by cube (not when a
+            # range overflowed to inf, rows of NaN: numpy's sort below takes those)
+            *hashed, ok = _hashed_kernel(np.ascontiguousarray(pts), self.origin, self.chord, self.span)
+            if ok:
+                self.sorted = tuple(hashed)
+                self.r_pts = self.sorted[2]
+                return
         d_pts = pts - self.origin
         r_pts = np.linalg.norm(d_pts, axis=1)
         ok = r_pts > 1e-9
@@ -120,8 +123,9 @@ _MAX_CUBES = 1 << 24
 
 
 def _hashed_py(points, origin, chord, span):  # pragma: no cover - compiled by numba
-    """(keys, u, r) of the returns more than 1e-9 m from ``origin``, sorted by cube key (stable): the
-    numpy expressions of the reference path term for term (norm, then division, floor, key)."""
+    """(keys, u, r, True) of the returns more than 1e-9 m from ``origin``, sorted by cube key (stable):
+    the numpy expressions of the reference path term for term (norm, then division, floor, key);
+    (empty, empty, empty, False) when a direction is not finite (a range that overflowed)."""
     n = points.shape[0]
     d = np.empty((n, 3))
     r = np.empty(n)
@@ -148,8 +152,12 @@ def _hashed_py(points, origin, chord, span):  # pragma: no cover - compiled by n
         u[i, 0] = ux
         u[i, 1] = uy
         u[i, 2] = uz
-        k = ((int(math.floor(ux / chord)) + half) * span + int(math.floor(uy / chord)) + half) * span \
-            + int(math.floor(uz / chord)) + half
+        fx = math.floor(ux / chord) + half
+        fy = math.floor(uy / chord) + half
+        fz = math.floor(uz / chord) + half
+        if not (0.0 <= fx < span and 0.0 <= fy < span and 0.0 <= fz < span):   # an overflowed range: NaN
+            return np.empty(0, dtype=np.int64), u[:0], r[:0], False
+        k = (int(fx) * span + int(fy)) * span + int(fz)
         key[i] = k
         start[k + 1] += 1
     for c in range(span * span * span):
@@ -166,7 +174,7 @@ def _hashed_py(points, origin, chord, span):  # pragma: no cover - compiled by n
         u_sorted[j, 1] = u[i, 1]
         u_sorted[j, 2] = u[i, 2]
         r_sorted[j] = r[i]
-    return keys, u_sorted, r_sorted
+    return keys, u_sorted, r_sorted, True
 
 
 _hashed_kernel = kernel(cache=True, nogil=True)(_hashed_py)

@@ -168,7 +168,7 @@ class Params:
             raise InvalidParameterError("`fov_deg` + `head_tilt_range_deg` must be < 180 for Eq. 8", field="fov_deg")
         if not (isinstance(self.threads, int) and not isinstance(self.threads, bool) and 1 <= self.threads <= 64):
             raise InvalidParameterError(f"`threads` must be an integer in 1..64, got {self.threads!r}", field="threads")
-        for name in ("max_incidence_deg", "edge_incidence_deg"):
+        for name in ("max_incidence_deg", "edge_incidence_deg", "visibility_cone_deg"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value <= 90):
                 raise InvalidParameterError(f"`{name}` must be in (0, 90], got {value!r}", field=name)

@@ -30,6 +30,12 @@ _MODE_KEYS = {"name", "extents_min", "extents_max", "size", "max_slope_deg", "ma
               "max_step", "w_slope", "w_roughness", "w_step", "w_clearance"}
 
 
+#: Smallest and largest body size along any axis [m]: an ellipse of a thousandth of a millimetre
+#: or of kilometres is a mistyped unit, and divisions by its semi-axes overflow in the ellipse search.
+MIN_BODY_SIZE_M = 1e-3
+MAX_BODY_SIZE_M = 1e3
+
+
 @dataclass(frozen=True, slots=True)
 class Mode:
     """One locomotion mode: body extents in the base frame [m] and traversal limits."""
@@ -60,6 +66,10 @@ class Mode:
                                         field="robot.modes.extents")
         if not all(h > l for l, h in zip(lo, hi)):
             raise InvalidParameterError(f"mode {self.name!r}: extents_max must exceed extents_min on every axis",
+                                        field="robot.modes.extents")
+        if not all(MIN_BODY_SIZE_M <= h - l <= MAX_BODY_SIZE_M for l, h in zip(lo, hi)):
+            raise InvalidParameterError(f"mode {self.name!r}: the body must be {MIN_BODY_SIZE_M} to {MAX_BODY_SIZE_M:g} m "
+                                        f"along every axis, got {[h - l for l, h in zip(lo, hi)]}",
                                         field="robot.modes.extents")
         object.__setattr__(self, "extents_min", lo)
         object.__setattr__(self, "extents_max", hi)

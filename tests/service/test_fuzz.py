@@ -55,6 +55,7 @@ INEXPRESSIBLE = [re.compile(p) for p in (
     r"^the cloud has \d+ points, more than the limit of \d+$",                       # height * width <= max_points
     r"^unknown layer\(s\): .*; layers for this robot: ",                             # names follow the robot's modes
     r"^mode .*: extents_max must exceed extents_min on every axis",
+    r"^mode .*: the body must be .* to .* m along every axis",                         # extents_max - extents_min
     r"^mode .*: its footprint reaches .* m from the base, over \d+ cells of",         # body size / grid.resolution
     r"^this server holds its maximum of \d+ maps",                                     # state, not shape
     r"^this server's maps may hold \d+ bytes",

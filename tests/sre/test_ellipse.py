@@ -160,3 +160,28 @@ def test_bad_input():
         score_ellipse((0, 1), (0, 0.5), WORKED_PLANE, [[0, 0]], 0.1)
     with pytest.raises(InvalidInputError):
         score_ellipse((0, np.nan), (0.3, 0.5), WORKED_PLANE, [[0, 0]], 0.1)
+
+
+def test_the_fast_tests_survive_coordinates_that_overflow():
+    # Scaled by semi-axes, coordinates can reach inf (or NaN from inf - inf); the grid then has one
+    # cell and every pair is tested: the definitions' answers, no out-of-bounds cell.
+    rng = np.random.default_rng(12)
+    p = np.r_[rng.uniform(-3, 3, size=(200, 2)), [[np.inf, 0.0], [1e305, -1e305], [np.nan, 1.0]]]
+    q = np.r_[p[:30] + [0.5, 0.0], rng.uniform(-3, 3, size=(30, 2)), [[np.inf, 0.0], [-1e305, 1e305]]]
+    with np.errstate(all="ignore"):
+        d2 = ((p[None, :, :] - q[:, None, :]) ** 2).sum(axis=2)
+        want = (d2 <= 1.0).any(axis=1)
+        assert np.array_equal(any_inside(p, q), want) and want[:30].all()
+        a = avoidance(q[:60], 0.3, 0.4, p, 0.1, _BISECTION_STEPS)
+    assert np.array_equal(a, _avoidance(q[:60], 0.3, 0.4, p[:200], 0.1))
+
+
+def test_a_body_too_small_or_too_large_for_the_search_is_refused():
+    from sre.errors import InvalidParameterError
+    from sre.robot import Mode
+
+    for lo, hi in (([0, -1e-310, 0], [0.5, 1e-310, 0.5]), ([0, 0, 0], [0.5, 0.0005, 0.5]), ([0, 0, 0], [2e3, 1, 1])):
+        with pytest.raises(InvalidParameterError, match="0.001 to 1000 m") as e:
+            Mode(name="m", extents_min=lo, extents_max=hi)
+        assert e.value.field == "robot.modes.extents"
+    Mode(name="m", extents_min=[0, 0, 0], extents_max=[0.001, 1000.0, 0.5])     # the limits themselves pass

@@ -75,9 +75,27 @@ def test_the_returns_hashed_in_one_pass_equal_numpys_sort(cone_deg):
     u = d[ok] / r[ok][:, None]
     key = _cube_keys(u, counter.chord, counter.span)
     order = np.argsort(key, kind="stable")
-    got = _hashed_kernel(pts, origin, counter.chord, counter.span)
-    assert [a.tobytes() for a in got] == [a.tobytes() for a in (key[order], u[order], r[ok][order])]
+    *got, fine = _hashed_kernel(pts, origin, counter.chord, counter.span)
+    assert fine and [a.tobytes() for a in got] == [a.tobytes() for a in (key[order], u[order], r[ok][order])]
     assert len(got[2]) == len(pts) - 1
+
+
+def test_ranges_that_overflow_count_as_the_reference_counts_them():
+    # A return 1.7e308 m out from an origin at -1e308 m: its offset overflows to inf and its direction
+    # to NaN (inf / inf). The counting sort cannot place a NaN cube: the fast counter then sorts as
+    # numpy does, and counts as the reference does.
+    from sre._visibility import _hashed_kernel
+
+    rng = np.random.default_rng(8)
+    origin = np.array([-1e308, 0.0, 0.0])
+    pts = np.r_[origin + _unit(rng.normal(size=(500, 3))) * 5.0, [[1.7e308, 0.0, 0.0]]]
+    targets = np.r_[origin + (pts[:50] - origin) * 1.1, origin + [[1.0, 0.0, 0.0]]]
+    with np.errstate(all="ignore"):                  # numpy's own overflow warnings
+        counter = ConeCounter(pts, origin, 2.0, 0.1, "fast")
+        assert _hashed_kernel(pts, origin, counter.chord, counter.span)[-1] is False
+        got = cone_counts(pts, origin, targets, 2.0, 0.1, "fast")
+        want = cone_counts(pts, origin, targets, 2.0, 0.1, "reference")
+    assert got[0].sum() > 0 and all(np.array_equal(g, w) for g, w in zip(got[:3], want[:3]))
 
 
 @pytest.mark.parametrize("implementation", ["fast", "reference"])
@@ -91,3 +109,21 @@ def test_one_counter_answers_several_target_sets_as_separate_counts_do(implement
         got, want = counter(targets), cone_counts(pts, origin, targets, 2.0, 0.1, "reference")   # fresh, numpy
         assert all(np.array_equal(g, w) for g, w in zip(got, want))
         assert got[0].sum() > 0                                     # the cones hold returns: not a vacuous match
+
+
+@pytest.mark.parametrize("cone_deg", [500.0, 250.0, 359.0])
+def test_a_cone_past_half_a_turn_counts_as_the_reference_does(cone_deg):
+    # 2 sin(cone / 2) is negative past 360 degrees and the cubes' span with it: the counting sort
+    # wrote outside its table there (a worker died of SIGSEGV in the schema fuzz test, visibility_cone_deg
+    # 500); such a cone now takes numpy's sort. Params refuses a half-angle over 90 degrees.
+    from sre.errors import InvalidParameterError
+    from sre.params import Params
+
+    rng = np.random.default_rng(int(cone_deg))
+    pts = rng.normal(size=(3000, 3)) * 5
+    targets = rng.normal(size=(200, 3))
+    fast = cone_counts(pts, np.zeros(3), targets, cone_deg, 0.1, "fast")
+    ref = cone_counts(pts, np.zeros(3), targets, cone_deg, 0.1, "reference")
+    assert all(np.array_equal(a, b) for a, b in zip(fast, ref))
+    with pytest.raises(InvalidParameterError, match="visibility_cone_deg"):
+        Params(visibility_cone_deg=cone_deg)
