@@ -154,8 +154,11 @@ def test_map_errors(map_server, course):
         with pytest.raises(InvalidRequestError) as robot_err:
             c.create_map(robot=[{"name": "w", "size": [0.4, -1, 1]}])
         assert robot_err.value.field.startswith("robot")
-        with pytest.raises(InvalidRequestError, match="footprint reaches") as huge:     # a fuzzed body: once a 500
+        with pytest.raises(InvalidRequestError, match="0.001 to 1000 m") as fuzzed:   # a fuzzed body: once a 500
             c.create_map(robot=[{"name": "x", "size": [8.3e-20, 6.27e16, 6.18e16]}], sensor="hdl32")
+        assert fuzzed.value.status == 422 and fuzzed.value.field == "robot.modes.extents"
+        with pytest.raises(InvalidRequestError, match="footprint reaches") as huge:
+            c.create_map(robot=[{"name": "x", "size": [0.5, 627.0, 618.0]}], sensor="hdl32")
         assert huge.value.status == 422 and huge.value.field == "robot.modes"
         made = [c.create_map(grid=GRID) for _ in range(3)]        # max_maps = 4
         with pytest.raises(TooManyMapsError) as full:

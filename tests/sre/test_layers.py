@@ -388,8 +388,11 @@ def test_a_footprint_beyond_the_kernel_bound_is_refused_before_anything_is_alloc
     with pytest.raises(InvalidParameterError, match="footprint reaches") as e:
         footprint_kernels(fits, 0.1, 2, inflation=0.2)            # the inflation counts
     assert e.value.field == "robot.modes"
-    huge = {"modes": [{"name": "x", "size": [8.3e-20, 6.27e16, 6.18e16]}]}      # a fuzzed request's robot
-    with pytest.raises(InvalidParameterError, match="footprint reaches 3.135e"):
+    fuzzed = {"modes": [{"name": "x", "size": [8.3e-20, 6.27e16, 6.18e16]}]}    # a fuzzed request's robot: no body
+    with pytest.raises(InvalidParameterError, match="0.001 to 1000 m"):            # is that thin, or that wide
+        sre.analyze(np.random.default_rng(0).uniform(-3, 3, (200, 3)), robot=fuzzed, grid={"size": 4})
+    huge = {"modes": [{"name": "x", "size": [0.5, 627.0, 618.0]}]}              # within 1 km, far past 128 cells
+    with pytest.raises(InvalidParameterError, match="footprint reaches 313.5"):
         sre.analyze(np.random.default_rng(0).uniform(-3, 3, (200, 3)), robot=huge, grid={"size": 4})
     with pytest.raises(InvalidParameterError, match="footprint reaches"):
         sre.TerrainMap(size=4, robot=huge)
