@@ -16,6 +16,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from ._delaunay import unit_directions
 from ._numba import kernel
 
 __all__ = ["cone_counts", "ConeCounter"]
@@ -126,32 +127,21 @@ def _hashed_py(points, origin, chord, span):  # pragma: no cover - compiled by n
     """(keys, u, r, True) of the returns more than 1e-9 m from ``origin``, sorted by cube key (stable):
     the numpy expressions of the reference path term for term (norm, then division, floor, key);
     (empty, empty, empty, False) when a direction is not finite (a range that overflowed)."""
-    n = points.shape[0]
-    d = np.empty((n, 3))
-    r = np.empty(n)
-    m = 0
-    for i in range(n):
-        dx = points[i, 0] - origin[0]
-        dy = points[i, 1] - origin[1]
-        dz = points[i, 2] - origin[2]
-        ri = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if ri > 1e-9:
-            d[m, 0] = dx
-            d[m, 1] = dy
-            d[m, 2] = dz
-            r[m] = ri
-            m += 1
+    u, rows = unit_directions(points, origin, 1e-9)
+    m = u.shape[0]
+    r = np.empty(m)
+    for i in range(m):
+        dx = points[rows[i], 0] - origin[0]
+        dy = points[rows[i], 1] - origin[1]
+        dz = points[rows[i], 2] - origin[2]
+        r[i] = math.sqrt(dx * dx + dy * dy + dz * dz)    # the range unit_directions divided by
     half = span // 2
     key = np.empty(m, dtype=np.int64)
-    u = np.empty((m, 3))
     start = np.zeros(span * span * span + 1, dtype=np.int64)
     for i in range(m):
-        ux = d[i, 0] / r[i]
-        uy = d[i, 1] / r[i]
-        uz = d[i, 2] / r[i]
-        u[i, 0] = ux
-        u[i, 1] = uy
-        u[i, 2] = uz
+        ux = u[i, 0]
+        uy = u[i, 1]
+        uz = u[i, 2]
         fx = math.floor(ux / chord) + half
         fy = math.floor(uy / chord) + half
         fz = math.floor(uz / chord) + half
