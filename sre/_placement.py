@@ -230,8 +230,9 @@ def avoidance(centres: NDArray[np.float64], b: float, c: float, pts: NDArray[np.
     (b, c) [m] lie within ``delta`` [m] of it (as :func:`sre.ellipse._avoidance`)."""
     e0, e1 = (b, c) if b >= c else (c, b)
     r0 = (e0 / e1) ** 2                         # as the reference computes it (a Python float power)
-    return _avoidance_kernel(np.ascontiguousarray(pts, dtype=np.float64), np.ascontiguousarray(centres, dtype=np.float64),
-                             float(b), float(c), float(delta), float(r0), int(bisection_steps))
+    return _avoidance_kernel(np.ascontiguousarray(pts, dtype=np.float64),
+                             np.ascontiguousarray(centres, dtype=np.float64), float(b), float(c), float(delta),
+                             float(r0), int(bisection_steps))
 
 
 @kernel(cache=True, nogil=True)

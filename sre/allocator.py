@@ -21,8 +21,9 @@ analyses many scans can do the same (or set ``MALLOC_TOP_PAD_`` in its environme
 Without it, the largest working arrays still need not be faulted in afresh for every scan:
 :func:`scratch` lends a buffer that the next caller gets again (the triangulations' working
 triangles, 64 bytes per triangle: 9.7 MB for the 30k sweep's two meshes; measured 2026-12-24,
-alternating processes, 4,750 page faults per analysis against 6,550-6,950 before). At most :data:`SCRATCH_KEEP` buffers of up to
-:data:`SCRATCH_MAX_BYTES` each stay between calls; :func:`release_freed_memory` drops them.
+alternating processes, 4,750 page faults per analysis against 6,550-6,950 before). At most
+:data:`SCRATCH_KEEP` buffers of up to :data:`SCRATCH_MAX_BYTES` each stay between calls;
+:func:`release_freed_memory` drops them.
 """
 
 from __future__ import annotations

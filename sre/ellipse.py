@@ -287,7 +287,8 @@ def place_mode(plane: VirtualPlane, mode: Mode, params: Params) -> ModeResult:
     dist = np.hypot(cand[:, 0] - y0, cand[:, 1] - z0)
     order = np.lexsort((dist, ring))
     ys, zs, Ss, Fs, As, Gs = (v[order].tolist() for v in (cand[:, 0], cand[:, 1], S, F, A, G[idx]))
-    placements = tuple(Placement(y=y, z=z, b=b, c=c, S=s, F=f, A=a, G=gg) for y, z, s, f, a, gg in zip(ys, zs, Ss, Fs, As, Gs))
+    placements = tuple(Placement(y=y, z=z, b=b, c=c, S=s, F=f, A=a, G=gg)
+                       for y, z, s, f, a, gg in zip(ys, zs, Ss, Fs, As, Gs))
     best = max(placements, key=lambda p: p.S)  # first of equal scores = nearest to C_0
     return ModeResult(name=mode.name, semi_axes=(b, c), start=start, candidates=placements, best=best)
 

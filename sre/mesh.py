@@ -309,8 +309,8 @@ def _enclosing_radius(edges: NDArray[np.float64], area: NDArray[np.float64]) -> 
 
 def view_sphere_mesh(points: NDArray[np.float64], origin: NDArray[np.float64], alpha: float,
                      max_incidence_deg: float = 90.0, implementation: Literal["fast", "reference"] = "fast",
-                     refine: tuple[float, float, Literal["strict", "paper"]] | None = None, threads: int = 1,
-                     edge_rule: EdgeRule | Callable[[], EdgeRule | None] | None = None) -> Mesh:
+                     edge_rule: EdgeRule | Callable[[], EdgeRule | None] | None = None, *,
+                     refine: tuple[float, float, Literal["strict", "paper"]] | None = None, threads: int = 1) -> Mesh:
     """Single-sheet mesh of points seen from ``origin``: :func:`view_sphere_mesh_geometry`'s mesh, the
     same faces, without their geometry (the fast path then never computes it: the centroid mesh's
     lift writes 3 of its 13 numbers per face)."""

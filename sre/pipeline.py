@@ -275,8 +275,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     def centroid_mesh(centroid: NDArray[np.float64], c_rule: Any) -> Mesh:
         with clock.stage("roughness"):
             c_edge = 2.0 * p.centroid_alpha_m if p.max_face_edge is None else p.max_face_edge
-            return view_sphere_mesh(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg, p.implementation,
-                                    (p.face_area_limit, c_edge, p.refine_rule), threads=p.threads - 1, edge_rule=c_rule)
+            return view_sphere_mesh(centroid, origin, p.centroid_alpha_m, p.max_incidence_deg, p.implementation, c_rule,
+                                    refine=(p.face_area_limit, c_edge, p.refine_rule), threads=p.threads - 1)
 
     # The virtual plane and the ellipses need only the cloud, the centroid mesh only the face
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and

@@ -67,10 +67,10 @@ class Mode:
         if not all(h > l for l, h in zip(lo, hi)):
             raise InvalidParameterError(f"mode {self.name!r}: extents_max must exceed extents_min on every axis",
                                         field="robot.modes.extents")
-        if not all(MIN_BODY_SIZE_M <= h - l <= MAX_BODY_SIZE_M for l, h in zip(lo, hi)):
-            raise InvalidParameterError(f"mode {self.name!r}: the body must be {MIN_BODY_SIZE_M} to {MAX_BODY_SIZE_M:g} m "
-                                        f"along every axis, got {[h - l for l, h in zip(lo, hi)]}",
-                                        field="robot.modes.extents")
+        size = [h - l for l, h in zip(lo, hi)]
+        if not all(MIN_BODY_SIZE_M <= v <= MAX_BODY_SIZE_M for v in size):
+            raise InvalidParameterError(f"mode {self.name!r}: the body must be {MIN_BODY_SIZE_M} to "
+                                        f"{MAX_BODY_SIZE_M:g} m along every axis, got {size}", field="robot.modes.extents")
         object.__setattr__(self, "extents_min", lo)
         object.__setattr__(self, "extents_max", hi)
         for name in ("max_slope_deg", "max_roughness", "max_step"):

@@ -3,7 +3,8 @@ import pytest
 
 import sre
 from sre._placement import any_inside, avoidance, ground_below_grid
-from sre.ellipse import _BISECTION_STEPS, _any_inside, _avoidance, _ground_below, distance_to_ellipse, place_mode, score_ellipse
+from sre.ellipse import (_BISECTION_STEPS, _any_inside, _avoidance, _ground_below, distance_to_ellipse, place_mode,
+                         score_ellipse)
 from sre.errors import InvalidInputError
 
 WORKED_PLANE = (-1.78, 1.78, 0.06, 3.51)

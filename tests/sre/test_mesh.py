@@ -230,7 +230,7 @@ def test_range_rule_fast_lift_equals_the_reference_face_for_face(alpha):
     assert len(set(wide_fast) ^ set(wide_ref)) <= 0.005 * len(wide_ref)
     # The mesh alone (what the centroid mesh asks for): the same faces, in the same order and winding,
     # with its lift writing no geometry.
-    only = view_sphere_mesh(pts, o, alpha, 60.0, "fast", (0.05, 0.5, "strict"), edge_rule=rule)
+    only = view_sphere_mesh(pts, o, alpha, 60.0, "fast", rule, refine=(0.05, 0.5, "strict"))
     full = view_sphere_mesh_geometry(pts, o, alpha, 60.0, "fast", (0.05, 0.5, "strict"), edge_rule=rule)[0]
     assert only.faces.tobytes() == full.faces.tobytes() and only.vertices is full.vertices
 
