@@ -168,10 +168,14 @@ class Params:
             raise InvalidParameterError("`fov_deg` + `head_tilt_range_deg` must be < 180 for Eq. 8", field="fov_deg")
         if not (isinstance(self.threads, int) and not isinstance(self.threads, bool) and 1 <= self.threads <= 64):
             raise InvalidParameterError(f"`threads` must be an integer in 1..64, got {self.threads!r}", field="threads")
-        for name in ("max_incidence_deg", "edge_incidence_deg", "visibility_cone_deg"):
+        for name in ("max_incidence_deg", "edge_incidence_deg"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value <= 90):
                 raise InvalidParameterError(f"`{name}` must be in (0, 90], got {value!r}", field=name)
+        # The cone's cubes (sre._visibility) number (2 / chord)^3: under 0.01 degrees they overflow int64.
+        if not 0.01 <= self.visibility_cone_deg <= 90:
+            raise InvalidParameterError("`visibility_cone_deg` must be in [0.01, 90], got "
+                                        f"{self.visibility_cone_deg!r}", field="visibility_cone_deg")
         choices = {"voxel_mode": ("centroid", "round"), "refine_rule": ("strict", "paper"),
                    "unknown_policy": ("block", "ignore"), "mesh_rule": ("range", "alpha"),
                    "implementation": ("fast", "reference")}

@@ -127,3 +127,18 @@ def test_a_cone_past_half_a_turn_counts_as_the_reference_does(cone_deg):
     assert all(np.array_equal(a, b) for a, b in zip(fast, ref))
     with pytest.raises(InvalidParameterError, match="visibility_cone_deg"):
         Params(visibility_cone_deg=cone_deg)
+
+
+def test_the_cone_is_bounded_where_its_cubes_stay_countable():
+    # Under 0.01 degrees the cubes' span overflowed the keys (1e-300 degrees: an OverflowError, a 500);
+    # the published schema says [0.01, 90].
+    from api._schema_bounds import field_schemas
+    from sre.errors import InvalidParameterError
+    from sre.params import Params
+
+    for bad in (1e-300, 0.0099, 90.5):
+        with pytest.raises(InvalidParameterError, match=r"\[0.01, 90\]"):
+            Params(visibility_cone_deg=bad)
+    assert Params(visibility_cone_deg=0.01).visibility_cone_deg == 0.01
+    assert field_schemas(lambda **kw: Params(**kw), Params)["visibility_cone_deg"] == {
+        "type": "number", "minimum": 0.01, "maximum": 90.0}
