@@ -53,6 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._numba import borrow, kernel, parallel_for, trailing_zeros
+from .allocator import scratch
 
 __all__ = ["delaunay_2d"]
 
@@ -483,8 +484,7 @@ def _real_triangles(tri: NDArray[np.int64], nt: int, inf: int) -> NDArray[np.int
 @kernel(cache=True, nogil=True)
 def _triangulate_incremental(c: NDArray[np.float64]) -> tuple[NDArray[np.int64], int]:
     """Delaunay triangles (T, 3) of (N, 2) points by incremental insertion, and the flip count (< 0: failed)."""
-    tri, nt, status = _incremental_structure(c, np.empty(0, dtype=np.int64))
-    return _real_triangles(tri, nt, c.shape[0]), status
+    return _triangulate_in(c, np.empty(0, dtype=np.int64))
 
 
 @kernel(cache=True, nogil=True)
@@ -736,8 +736,6 @@ def _triangulate_threads(pts: NDArray[np.float64], threads: int) -> NDArray[np.i
 def _triangulate_any(pts: NDArray[np.float64]) -> NDArray[np.int64]:
     """Incremental insertion (its working triangles in a reused buffer: :func:`sre.allocator.scratch`);
     qhull (scipy) if it reports a failure."""
-    from .allocator import scratch
-
     with scratch(work_size(len(pts))) as work:
         tri, flips = _triangulate_in(pts, work)
     return tri if flips >= 0 else _triangulate_qhull(pts)
