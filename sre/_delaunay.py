@@ -63,7 +63,7 @@ _EPSILON = 2.0 ** -52
 # The triangulation is one int64 array ``tri`` of 8 slots per triangle (64 bytes, a cache line):
 # triangle t holds its vertices, counter-clockwise, at 8t, 8t+1, 8t+2 and at 8t+4+r the slot of the
 # twin of its edge r (the edge from vertex r to vertex r+1 mod 3; the twin runs the other way in the
-# neighbouring triangle; -1 while unset); slots 8t+3 and 8t+7 are unused. An edge is named by its
+# neighbouring triangle); slots 8t+3 and 8t+7 are unused. An edge is named by its
 # vertex slot e; its triangle's first slot is ``e & ~7``. A walk or a flip reads a triangle's
 # vertices and neighbours from one line instead of from two arrays (measured on the view-sphere
 # directions of a VLP-16 sweep: 7-15 % less time than vertices and twins in two arrays; the
@@ -345,11 +345,10 @@ def _incremental_structure(c: NDArray[np.float64], work: NDArray[np.int64]):
     if _ccw(c[_u(p0), 0], c[_u(p0), 1], c[_u(p1), 0], c[_u(p1), 1], c[_u(p2), 0], c[_u(p2), 1]) < 0.0:
         p1, p2 = p2, p1
     cap = 2 * n + 8
-    if work.shape[0] >= 8 * cap:
-        tri = work[:8 * cap]
-        tri[:] = -1
-    else:
-        tri = np.full(8 * cap, -1, dtype=np.int64)
+    # Not filled: every slot read is written first (a new triangle's vertices and twins at its split
+    # or flip; slots 8t+3 and 8t+7 are never read), and writing -1 over the 6 MB of the 48.7k
+    # centroids cost what their insertion's first tenth did.
+    tri = work[:8 * cap] if work.shape[0] >= 8 * cap else np.empty(8 * cap, dtype=np.int64)
     tri[_u(0)] = p0; tri[_u(1)] = p1; tri[_u(2)] = p2  # noqa: E702
     tri[_u(8)] = p1; tri[_u(9)] = p0; tri[_u(10)] = inf  # noqa: E702
     tri[_u(16)] = p2; tri[_u(17)] = p1; tri[_u(18)] = inf  # noqa: E702

@@ -111,3 +111,21 @@ def test_a_triangulation_in_a_lent_buffer_equals_a_fresh_one():
         pts = rng.uniform(0, 1, size=(n, 2))
         assert _triangulate_any(pts).tobytes() == _triangulate_incremental(pts)[0].tobytes()
     assert allocator._scratch
+
+
+@pytest.mark.parametrize("fill", ["zeros", "minus_one", "garbage"])
+def test_a_triangulation_reads_no_slot_of_its_buffer_before_writing_it(fill):
+    # The working triangles are not cleared before use: whatever a lent buffer held (another scan's
+    # triangles, zeros, noise) must not change one triangle, also on rings with cocircular ties.
+    from sre._delaunay import _triangulate_in, _triangulate_incremental, work_size
+
+    rng = np.random.default_rng(5)
+    az = np.radians(np.arange(0.0, 360.0, 0.4))
+    ring = np.concatenate([np.c_[r * np.cos(az), r * np.sin(az)] for r in (1.0, 1.3, 1.7)])
+    for pts in (rng.uniform(0, 1, size=(3000, 2)), ring, rng.normal(size=(7, 2))):
+        fresh = _triangulate_incremental(pts)[0]
+        size = work_size(len(pts)) + 64
+        work = {"zeros": np.zeros(size, dtype=np.int64), "minus_one": np.full(size, -1, dtype=np.int64),
+                "garbage": rng.integers(-2**62, 2**62, size=size)}[fill]
+        tri, status = _triangulate_in(pts, work)
+        assert status >= 0 and tri.tobytes() == fresh.tobytes()
