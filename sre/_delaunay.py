@@ -346,8 +346,9 @@ def _incremental_structure(c: NDArray[np.float64], work: NDArray[np.int64]):
         p1, p2 = p2, p1
     cap = 2 * n + 8
     # Not filled: every slot read is written first (a new triangle's vertices and twins at its split
-    # or flip; slots 8t+3 and 8t+7 are never read), and writing -1 over the 6 MB of the 48.7k
-    # centroids cost what their insertion's first tenth did.
+    # or flip; slots 8t+3 and 8t+7 are never read). Without writing -1 over it first (6 MB for the
+    # 48.7k centroids) the triangulation took 0.93-1.0x the time (2026-12-24, five runs alternated
+    # in one process).
     tri = work[:8 * cap] if work.shape[0] >= 8 * cap else np.empty(8 * cap, dtype=np.int64)
     tri[_u(0)] = p0; tri[_u(1)] = p1; tri[_u(2)] = p2  # noqa: E702
     tri[_u(8)] = p1; tri[_u(9)] = p0; tri[_u(10)] = inf  # noqa: E702
