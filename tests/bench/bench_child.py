@@ -12,6 +12,10 @@ planner  A* and OMPL on the layers of the input (``planner_adapters``).
 
 The process pins itself to ``--cores`` CPUs *before* numpy is imported; the parent sets
 the thread-count environment variables (``OMP_NUM_THREADS`` ...) for a 1-core child.
+``--allocator served`` (the default) runs ``ours`` and ``service`` as the service's workers run
+their jobs: freed memory kept (:func:`sre.allocator.retain_freed_memory`) and the heap trimmed
+to that pad before each run; ``glibc`` leaves the C allocator's defaults (a library user who
+makes neither call).
 Results go to ``--out`` as JSON; a failure is written there as ``{"error": ...}`` and the
 process exits 1.
 """
@@ -27,7 +31,15 @@ import sys
 import time
 import traceback
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
+
+#: ``--allocator`` settings, the default first (module docstring), and how the benchmark's header names them.
+ALLOCATORS = ("served", "glibc")
+ALLOCATOR_NOTES = {
+    "served": "served: freed memory kept (sre.allocator.retain_freed_memory, 64 MB) and the heap trimmed to it before "
+              "each run, as sre serve's workers run their jobs (sre analyze keeps it too)",
+    "glibc": "glibc defaults (a library user who keeps no freed memory: more page faults per analysis)",
+}
 
 
 def _pin(cores: str) -> list[int]:
@@ -123,12 +135,27 @@ def _tiny_warm_up(sre: Any, inp: Any, kw: dict[str, Any]) -> str | None:
     return None
 
 
+def allocator_setting(name: str) -> Callable[[], Any]:
+    """Apply ``--allocator`` ``name`` (:data:`ALLOCATORS`) to this process; returns the step to take between
+    runs: for ``served``, freed memory is kept from here on and the heap trimmed to that pad before each run
+    (as ``service.worker`` does between jobs); nothing for ``glibc``."""
+    if name not in ALLOCATORS:
+        raise ValueError(f"allocator must be one of {ALLOCATORS}, got {name!r}")
+    if name == "glibc":
+        return lambda: None
+    from sre.allocator import DEFAULT_PAD_BYTES, release_freed_memory, retain_freed_memory
+
+    retain_freed_memory(DEFAULT_PAD_BYTES)
+    return lambda: release_freed_memory(DEFAULT_PAD_BYTES)
+
+
 def task_ours(args: argparse.Namespace) -> dict[str, Any]:
     import numpy as np
 
     import sre
     from tests.bench.bench_workloads import load_input
 
+    between_runs = allocator_setting(args.allocator)
     inp = load_input(Path(args.input))
     kw = _analyze_kwargs(inp, json.loads(args.params) if args.params else None)
     tiny = _tiny_warm_up(sre, inp, kw)
@@ -142,6 +169,7 @@ def task_ours(args: argparse.Namespace) -> dict[str, Any]:
     for _ in range(args.runs):
         analysis = None
         gc.collect()
+        between_runs()
         c0, t0 = time.process_time(), time.perf_counter()
         analysis = sre.analyze(inp.points, **kw)
         wall, cpu = (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3
@@ -156,6 +184,7 @@ def task_ours(args: argparse.Namespace) -> dict[str, Any]:
         "recommended_mode": analysis.recommended_mode, "runs": runs,
         "rss_baseline_mb": rss_base, "rss_peak_mb": rss_peak, "rss_delta_mb": rss_peak - rss_base,
         "digest": _digests(analysis), "tiny_warm_up_error": tiny, "info": inp.info, "o3d_threads": threads,
+        "allocator": args.allocator,
     }
 
 
@@ -193,6 +222,7 @@ def task_service(args: argparse.Namespace) -> dict[str, Any]:
     from sre.robot import RobotProfile
     from tests.bench.bench_workloads import load_input
 
+    between_runs = allocator_setting(args.allocator)
     inp = load_input(Path(args.input))
     request = {"points": codec.encode_array(np.asarray(inp.points, dtype="<f4"), binary=True),
                "pose": {"matrix": inp.pose.tolist()}, "sensor_to_base": {"matrix": inp.sensor_to_base.tolist()},
@@ -224,8 +254,9 @@ def task_service(args: argparse.Namespace) -> dict[str, Any]:
     runs = []
     for _ in range(args.runs):
         gc.collect()
+        between_runs()
         runs.append(once())
-    return {"runs": runs, "request_bytes": len(body), "n_points": int(inp.points.shape[0]),
+    return {"runs": runs, "request_bytes": len(body), "n_points": int(inp.points.shape[0]), "allocator": args.allocator,
             "point_dtype": "<f4", "info": "api.codec + api.schema (parse_request, check_layers, build_response, "
             "dumps); sensor_fov is not on the wire, so compute estimates the FOV from the returns"}
 
@@ -331,6 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--astar-time-limit", type=float, default=30.0)
     ap.add_argument("--ompl-planner", default="ompl:RRTstar")
     ap.add_argument("--ompl-time-limit", type=float, default=1.0)
+    ap.add_argument("--allocator", choices=ALLOCATORS, default=ALLOCATORS[0])
     args = ap.parse_args(argv)
     cpus = _pin(args.cores)                       # before numpy / open3d start their pools
     load = list(os.getloadavg())

@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from .bench_child import ALLOCATOR_NOTES, ALLOCATORS, allocator_setting
+
 __all__ = ["main", "measure", "render", "FUSION_TARGET_MS", "MAP_MEMORY_TARGET_MB"]
 
 FUSION_TARGET_MS = 30.0
@@ -52,17 +54,21 @@ def _scans(n: int, ceiling_m: float | None = None) -> list[Any]:
     return [scene.scan(lidar, base_pose=p, seed=k, with_seen_area=False) for k, p in enumerate(poses)]
 
 
-def measure(updates: int = 12, warmup: int = 2, ceiling_m: float | None = None) -> dict[str, Any]:
+def measure(updates: int = 12, warmup: int = 2, ceiling_m: float | None = None,
+            allocator: str = ALLOCATORS[0]) -> dict[str, Any]:
     """Time ``updates`` map updates (the first ``warmup`` untimed) and the peer on the same scans;
-    ``ceiling_m`` lowers the room's ceiling (default 3.5 m, above ``max_clearance``: no overhead content)."""
+    ``ceiling_m`` lowers the room's ceiling (default 3.5 m, above ``max_clearance``: no overhead content);
+    ``allocator``: :func:`tests.bench.bench_child.allocator_setting` (applied to this process)."""
     import sre
     from sre.mapping import TerrainMap
 
+    between_runs = allocator_setting(allocator)
     scans = _scans(updates, ceiling_m)
     rss0 = None
     m = TerrainMap.from_spec(GRID)
     rows, peer = [], []
     for k, s in enumerate(scans):
+        between_runs()
         m.update(s.points, pose=s.base_pose, sensor_to_base=s.sensor_to_base, stamp=0.1 * k)
         t = dict(m.timings_ms)
         t["fusion"] = t["observe"] + t["fuse"] + t["layers"]
@@ -81,7 +87,7 @@ def measure(updates: int = 12, warmup: int = 2, ceiling_m: float | None = None) 
         "map_mb": m.nbytes / 2**20, "pickled_mb": len(pickle.dumps(m)) / 2**20,
         "rss_growth_mb": _maxrss_mb() - (rss0 if rss0 is not None else 0.0), "known_cells": int(m.layers["known"].sum()),
         "overhead_cells": int(np.isfinite(m._state.overhead_z).sum()),     # remembered overhead content
-        "ceiling_m": ceiling_m,
+        "ceiling_m": ceiling_m, "allocator": allocator,
         "targets": {"fusion_ms": FUSION_TARGET_MS, "map_mb": MAP_MEMORY_TARGET_MB},
     }
 
@@ -102,6 +108,7 @@ def render(r: dict[str, Any]) -> str:
         f"{ok(med['fusion'] <= r['targets']['fusion_ms'])}); {100 * r['fusion_over_analysis']:.0f} % of the analysis",
         f"memory per map {r['map_mb']:.1f} MB, {r['pickled_mb']:.1f} MB pickled (target <= {r['targets']['map_mb']:g}: "
         f"{ok(r['map_mb'] <= r['targets']['map_mb'])}); peak RSS growth over the updates {r['rss_growth_mb']:.0f} MB",
+        "allocator: " + ALLOCATOR_NOTES[r.get("allocator", ALLOCATORS[0])],
     ]
     return "\n".join(lines)
 
@@ -112,10 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ceiling", type=float, default=None, metavar="M",
                     help="lower the room's ceiling to M metres (overhead content in the map; e.g. 2.5)")
     ap.add_argument("--json", action="store_true", help="print the result as JSON instead of the table")
+    ap.add_argument("--allocator", choices=ALLOCATORS, default=ALLOCATORS[0],
+                    help="'served' (default): as the service's workers run (sre.allocator); 'glibc': its defaults")
     a = ap.parse_args(argv)
     if a.updates < 3:
         ap.error("--updates must be >= 3")
-    r = measure(a.updates, ceiling_m=a.ceiling)
+    r = measure(a.updates, ceiling_m=a.ceiling, allocator=a.allocator)
     sys.stdout.write((json.dumps(r) if a.json else render(r)) + "\n")
     return 0
 

@@ -22,6 +22,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from .bench_child import ALLOCATOR_NOTES, ALLOCATORS
 from .bench_cold import render as cold_render
 from .bench_map import render as map_render
 from .bench_stats import (STAGES, TARGETS, fit_exponent, fmt_ms, format_table, local_exponents, stage_stats,
@@ -174,7 +175,8 @@ def _measure_workload(w: Workload, tmp: Path, opts: argparse.Namespace) -> dict[
     cloud = tmp / f"{w.name}-cloud.npy"
     for cores in opts.core_settings:
         r = run_child("ours", tmp, cores, opts.timeout_s, input=inp, runs=opts.runs, warmup=opts.warmup,
-                      params=opts.params_json, cloud_out=cloud if cores == opts.core_settings[0] else None)
+                      params=opts.params_json, cloud_out=cloud if cores == opts.core_settings[0] else None,
+                      allocator=opts.allocator)
         if "error" not in r:
             r["stats"] = stage_stats(r["runs"])
             rec.setdefault("n_voxel", r["n_voxel"])
@@ -321,6 +323,7 @@ def render(result: dict[str, Any]) -> str:
                      "were timed); rows are not comparable with each other")
     if result["args"].get("params"):
         lines.append(f"params: {result['args']['params']}")
+    lines.append("allocator: " + ALLOCATOR_NOTES[result["args"].get("allocator", ALLOCATORS[0])])
     lines.append("")
 
     # table 1: one row per workload
@@ -506,6 +509,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--no-planner", action="store_true")
     ap.add_argument("--no-map", action="store_true", help="do not time terrain-map updates (tests.bench.bench_map)")
     ap.add_argument("--no-cold", action="store_true", help="do not time fresh processes (tests.bench.bench_cold)")
+    ap.add_argument("--allocator", choices=ALLOCATORS, default=ALLOCATORS[0],
+                    help="'served' (default): freed memory kept and the heap trimmed to it before each run, as the "
+                         "service's workers run their jobs (sre.allocator); 'glibc': the C allocator's defaults")
     ap.add_argument("--out", type=Path, default=None, help="JSON path (default bench-results/bench.json)")
     ap.add_argument("--compare", type=Path, default=None, help="an earlier bench.json: compare results and times")
     a = ap.parse_args(argv)
@@ -577,7 +583,8 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "schema": 1, "started": started, "elapsed_s": time.perf_counter() - t_start, "json_path": str(out_path),
         "args": {"runs": opts.runs, "warmup": opts.warmup, "quick": opts.quick, "peer_runs": opts.peer_runs,
-                 "alpha": opts.alpha, "cores": opts.core_settings, "params": opts.params, "only": opts.only},
+                 "alpha": opts.alpha, "cores": opts.core_settings, "params": opts.params, "only": opts.only,
+                 "allocator": opts.allocator},
         "core_settings": opts.core_settings, "machine": machine, "stages": list(STAGES), "workloads": results,
         "scaling_fit": fits, "service": service, "planner": planner, "targets": target_rows, "skipped": skipped,
     }
@@ -602,7 +609,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _map_updates(opts: argparse.Namespace) -> dict[str, Any]:
     """Terrain-map updates (:mod:`tests.bench.bench_map`) in a fresh child process with every core."""
-    return _child_json(["tests.bench.bench_map", "--json", "--updates", str(max(3, 2 * opts.runs + 2))],
+    return _child_json(["tests.bench.bench_map", "--json", "--updates", str(max(3, 2 * opts.runs + 2)),
+                        "--allocator", opts.allocator],
                        "terrain map updates", opts)
 
 
@@ -641,7 +649,8 @@ def _service_and_planner(tmp: Path, opts: argparse.Namespace,
             service = {c: {"skipped": "skipped: api not available"} for c in opts.core_settings}
         else:
             for cores in opts.core_settings:
-                r = run_child("service", tmp, cores, opts.timeout_s, input=inp, runs=opts.runs, warmup=opts.warmup)
+                r = run_child("service", tmp, cores, opts.timeout_s, input=inp, runs=opts.runs, warmup=opts.warmup,
+                              allocator=opts.allocator)
                 if "runs" in r:
                     med = {k: summarize([x[k] for x in r["runs"]])["median"] for k in r["runs"][0]}
                     r.update(decode_ms=med["decode"], encode_ms=med["encode"], compute_ms=med["compute"],
