@@ -22,10 +22,15 @@ Wire protocol (``multiprocessing.connection`` frames, pickle):
   and ``peak_bytes`` (its peak resident set during the job above ``rss_bytes``, None where
   the kernel cannot reset the peak).
 
-Between jobs the worker hands freed heap back to the system (glibc ``malloc_trim``) but for
-:data:`sre.allocator.DEFAULT_PAD_BYTES`, which it keeps for the next job
-(:func:`sre.allocator.retain_freed_memory`: 7-14 % less time per 30k-point analysis, about 10 MB
-more idle memory), so that its idle memory is what the next job's estimate is added to.
+Between jobs the worker keeps freed memory for the next job (:func:`sre.allocator.retain_freed_memory`,
+a pad of :data:`sre.allocator.DEFAULT_PAD_BYTES` per heap, and the triangulations' lent buffers) and
+hands it back to the system (glibc ``malloc_trim``, but for the pad) only when its anonymous memory
+has grown by more than :data:`SETTLE_SLACK_BYTES` since it last did, after a large job
+(:class:`JobMemory`): so its idle memory, which the next job's estimate is added to, stays within
+that slack of its own. Trimming before every job and dropping the lent buffers with it, as it did
+until 2026-12-24, made each job fault its working memory in again: a terrain-map update of the 30k
+sweep took 99 ms that way against 72-77 ms with neither (alternating processes; BENCHMARKS.md,
+"Round two, continued (2026-12-24, night)").
 """
 
 from __future__ import annotations
@@ -44,13 +49,16 @@ from sre.allocator import DEFAULT_PAD_BYTES, release_freed_memory, retain_freed_
 
 from .memory import read_status
 
-__all__ = ["main", "PARENT_POLL_S", "die_with_parent"]
+__all__ = ["main", "PARENT_POLL_S", "SETTLE_SLACK_BYTES", "JobMemory", "die_with_parent"]
 
 PARENT_POLL_S = 1.0
 """How often the watchdog checks that the server still lives [s]."""
 WORKER_NICE = 5
 """Added to a worker's nice value: when the CPUs are all taken, the server's event loop (health
 probes, 429s, reading bodies) runs before the analyses; with a free CPU it changes nothing."""
+SETTLE_SLACK_BYTES = DEFAULT_PAD_BYTES
+"""Growth of a worker's anonymous memory [bytes] above its level after the last trim that makes it
+trim again before the next job (:class:`JobMemory`)."""
 _PR_SET_PDEATHSIG = 1
 _EXIT_ORPHANED = 70
 
@@ -79,11 +87,14 @@ def _watch_parent(parent_pid: int) -> None:
             os._exit(_EXIT_ORPHANED)
 
 
-class _Memory:
-    """This process's resident memory from ``/proc/self`` (Linux); zeros elsewhere."""
+class JobMemory:
+    """This process's resident memory from ``/proc/self`` (Linux; zeros elsewhere), and what it does
+    with freed memory between jobs (:meth:`settle`)."""
 
     def __init__(self) -> None:
         self.can_reset_peak = True
+        self.settled: int | None = None     # anonymous memory after the last trim [bytes]
+        retain_freed_memory(DEFAULT_PAD_BYTES)
 
     status = staticmethod(read_status)
 
@@ -97,9 +108,16 @@ class _Memory:
         except OSError:
             self.can_reset_peak = False
 
-    @staticmethod
-    def trim() -> None:
-        release_freed_memory(DEFAULT_PAD_BYTES)
+    def settle(self) -> bool:
+        """Before a job: trim the heap to the pad (keeping the lent buffers) at the first job and
+        whenever the anonymous memory has grown by more than :data:`SETTLE_SLACK_BYTES` since the last
+        trim; otherwise keep the freed memory for this job. Returns whether it trimmed."""
+        anon = self.status().get("RssAnon", 0)
+        if self.settled is not None and anon <= self.settled + SETTLE_SLACK_BYTES:
+            return False
+        release_freed_memory(DEFAULT_PAD_BYTES, scratch=False)
+        self.settled = self.status().get("RssAnon", 0)
+        return True
 
 
 def _run(data: bytes) -> tuple[bool, Any, str | None]:
@@ -121,10 +139,9 @@ def _dump(ok: bool, value: Any, tb: str | None) -> tuple[bool, bytes, str | None
 
 def serve(conn: Any) -> None:
     """Answer jobs from `conn` until it closes."""
-    retain_freed_memory(DEFAULT_PAD_BYTES)      # freed pages kept for the next stage and job (sre.allocator)
-    mem = _Memory()
+    mem = JobMemory()                  # freed pages kept for the next stage and job (sre.allocator)
     while True:
-        mem.trim()
+        mem.settle()
         before = mem.status()
         mem.reset_peak()
         try:

@@ -104,18 +104,20 @@ def scratch(n: int) -> Iterator[np.ndarray]:
                 del _scratch[:-SCRATCH_KEEP]        # keep the largest
 
 
-def release_freed_memory(keep_bytes: int = 0) -> bool:
+def release_freed_memory(keep_bytes: int = 0, *, scratch: bool = True) -> bool:
     """Return freed memory to the system now, keeping `keep_bytes` [bytes] at the top of the heap.
 
     glibc's ``malloc_trim`` also returns the whole free pages of chunks below the top (memory
     freed beneath a block still in use), pad or not: how much of a job's freed memory stays
     mapped therefore depends on the heap's layout.
 
-    Also drops the buffers :func:`scratch` keeps.
+    ``scratch`` (default): also drop the buffers :func:`scratch` keeps; False keeps them for the
+    next scan (the service's workers between jobs).
 
     Returns True where some memory was released (glibc ``malloc_trim``), False otherwise.
     """
-    with _scratch_lock:
-        _scratch.clear()
+    if scratch:
+        with _scratch_lock:
+            _scratch.clear()
     lib = _glibc()
     return bool(lib is not None and lib.malloc_trim(max(0, int(keep_bytes))) == 1)

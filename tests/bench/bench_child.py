@@ -13,9 +13,9 @@ planner  A* and OMPL on the layers of the input (``planner_adapters``).
 The process pins itself to ``--cores`` CPUs *before* numpy is imported; the parent sets
 the thread-count environment variables (``OMP_NUM_THREADS`` ...) for a 1-core child.
 ``--allocator served`` (the default) runs ``ours`` and ``service`` as the service's workers run
-their jobs: freed memory kept (:func:`sre.allocator.retain_freed_memory`) and the heap trimmed
-to that pad before each run; ``glibc`` leaves the C allocator's defaults (a library user who
-makes neither call).
+their jobs (:class:`service.worker.JobMemory`): freed memory kept for the next run, the heap
+trimmed to the pad only after a run that grew it by more than the slack; ``glibc`` leaves the C
+allocator's defaults (a library user who makes no such call).
 Results go to ``--out`` as JSON; a failure is written there as ``{"error": ...}`` and the
 process exits 1.
 """
@@ -36,8 +36,8 @@ from typing import Any, Callable
 #: ``--allocator`` settings, the default first (module docstring), and how the benchmark's header names them.
 ALLOCATORS = ("served", "glibc")
 ALLOCATOR_NOTES = {
-    "served": "served: freed memory kept (sre.allocator.retain_freed_memory, 64 MB) and the heap trimmed to it before "
-              "each run, as sre serve's workers run their jobs (sre analyze keeps it too)",
+    "served": "served: as sre serve's workers run their jobs (service.worker.JobMemory): freed memory kept for the "
+              "next run (a 64 MiB pad per heap, the lent buffers), trimmed after a run that grew it by more than 64 MiB",
     "glibc": "glibc defaults (a library user who keeps no freed memory: more page faults per analysis)",
 }
 
@@ -136,17 +136,16 @@ def _tiny_warm_up(sre: Any, inp: Any, kw: dict[str, Any]) -> str | None:
 
 
 def allocator_setting(name: str) -> Callable[[], Any]:
-    """Apply ``--allocator`` ``name`` (:data:`ALLOCATORS`) to this process; returns the step to take between
-    runs: for ``served``, freed memory is kept from here on and the heap trimmed to that pad before each run
-    (as ``service.worker`` does between jobs); nothing for ``glibc``."""
+    """Apply ``--allocator`` ``name`` (:data:`ALLOCATORS`) to this process; returns the step to take before
+    each run: for ``served``, what ``service.worker`` does before each job (:meth:`JobMemory.settle
+    <service.worker.JobMemory.settle>`); nothing for ``glibc``."""
     if name not in ALLOCATORS:
         raise ValueError(f"allocator must be one of {ALLOCATORS}, got {name!r}")
     if name == "glibc":
         return lambda: None
-    from sre.allocator import DEFAULT_PAD_BYTES, release_freed_memory, retain_freed_memory
+    from service.worker import JobMemory
 
-    retain_freed_memory(DEFAULT_PAD_BYTES)
-    return lambda: release_freed_memory(DEFAULT_PAD_BYTES)
+    return JobMemory().settle
 
 
 def task_ours(args: argparse.Namespace) -> dict[str, Any]:

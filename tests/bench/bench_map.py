@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="lower the room's ceiling to M metres (overhead content in the map; e.g. 2.5)")
     ap.add_argument("--json", action="store_true", help="print the result as JSON instead of the table")
     ap.add_argument("--allocator", choices=ALLOCATORS, default=ALLOCATORS[0],
-                    help="'served' (default): as the service's workers run (sre.allocator); 'glibc': its defaults")
+                    help="'served' (default): as the service's workers run (service.worker.JobMemory); 'glibc': its defaults")
     a = ap.parse_args(argv)
     if a.updates < 3:
         ap.error("--updates must be >= 3")

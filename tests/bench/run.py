@@ -510,8 +510,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--no-map", action="store_true", help="do not time terrain-map updates (tests.bench.bench_map)")
     ap.add_argument("--no-cold", action="store_true", help="do not time fresh processes (tests.bench.bench_cold)")
     ap.add_argument("--allocator", choices=ALLOCATORS, default=ALLOCATORS[0],
-                    help="'served' (default): freed memory kept and the heap trimmed to it before each run, as the "
-                         "service's workers run their jobs (sre.allocator); 'glibc': the C allocator's defaults")
+                    help="'served' (default): freed memory kept between runs as the service's workers keep it "
+                         "between jobs (service.worker.JobMemory); 'glibc': the C allocator's defaults")
     ap.add_argument("--out", type=Path, default=None, help="JSON path (default bench-results/bench.json)")
     ap.add_argument("--compare", type=Path, default=None, help="an earlier bench.json: compare results and times")
     a = ap.parse_args(argv)

@@ -86,3 +86,34 @@ def test_too_many_points_is_refused_from_the_peek_as_the_worker_would():
     with pytest.raises(PayloadTooLargeError, match="`points` has 101 points, more than the limit of 100") as exc:
         estimate_job_bytes(_body(101, binary=False), codec.JSON, codec.JSON, max_points=100)
     assert exc.value.code == "too_many_points" and exc.value.field == "points"
+
+
+def test_a_worker_trims_at_its_first_job_and_after_a_large_one_only(monkeypatch):
+    # service.worker.JobMemory: freed memory stays for the next job; the heap goes back to the system
+    # (keeping the triangulations' lent buffers) only when the anonymous memory grew past the slack.
+    from service import worker
+
+    anon = [100 * 2**20]
+    trims = []
+    monkeypatch.setattr(worker.JobMemory, "status", staticmethod(lambda: {"RssAnon": anon[0]}))
+    monkeypatch.setattr(worker, "release_freed_memory", lambda keep, *, scratch: trims.append((keep, scratch)))
+    mem = worker.JobMemory()
+    assert mem.settle() and trims == [(worker.DEFAULT_PAD_BYTES, False)]
+    anon[0] += worker.SETTLE_SLACK_BYTES                       # at the slack: kept
+    assert not mem.settle() and len(trims) == 1
+    anon[0] += 1                                               # past it: trimmed, and the new level counts
+    assert mem.settle() and len(trims) == 2 and mem.settled == anon[0]
+    anon[0] -= 10 * 2**20
+    assert not mem.settle() and len(trims) == 2
+
+
+def test_release_can_keep_the_lent_buffers():
+    from sre import allocator
+
+    allocator.release_freed_memory()
+    with allocator.scratch(1000):
+        pass
+    allocator.release_freed_memory(0, scratch=False)
+    assert len(allocator._scratch) == 1
+    allocator.release_freed_memory(0)
+    assert allocator._scratch == []
