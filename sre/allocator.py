@@ -4,9 +4,10 @@ An analysis allocates and frees arrays of a few MB at every stage (numpy's and n
 through ``malloc``). glibc hands the free memory at the top of a heap back to the system as
 soon as it exceeds its trim threshold, so the next stage, or the next scan, touches fresh
 pages again and the kernel zero-fills each one: about 3,700 minor page faults per 30k-point
-analysis here, 9,600 when the heap is trimmed before each (as the service's workers do, to
-measure their idle memory). Keeping a pad of freed memory per heap (``M_TOP_PAD``) lets it be
-reused instead.
+analysis here (6,300 when the previous result is dropped first), 9,600 when the heap is
+trimmed before each (as the service's workers did until 2026-12-24; now only after a job
+that grew them, :class:`service.worker.JobMemory`). Keeping a pad of freed memory per heap
+(``M_TOP_PAD``) lets it be reused instead.
 
 Measured 2026-12-21, 2 cores, one process alternating the settings (30k sweep ``vlp16_30k``,
 ``python -m tests.bench.bench_allocator``, three runs; BENCHMARKS.md): with the heap trimmed
