@@ -108,7 +108,7 @@ def run_map_scan(job: MapScanJob) -> MapScanResult:
     decode_ms = (time.perf_counter() - t0) * 1e3
     kw = request.scan.analyze_kwargs()
     a = m.update(request.points, pose=kw["pose"], sensor_to_base=kw["sensor_to_base"], direction=kw["direction"],
-                 stamp=request.stamp, sensor=kw.get("sensor"))
+                 stamp=request.stamp, sensor=kw.get("sensor"), scan_layers=False)   # the answer has the map's layers
     t1 = time.perf_counter()
     timings = {"queue": job.queued_ms, "decode": decode_ms, **m.timings_ms}
     scan = {"recommended_mode": a.recommended_mode, "modes": a.report.get("modes", []), "timings_ms": timings}

@@ -144,6 +144,8 @@ LAYER_UNITS: dict[str, str] = {
 """Unit or range of each layer; ``feasible`` and ``cost/`` stand for the per-mode layers."""
 
 _BASE_FLOAT_LAYERS = ("elevation", "slope_deg", "slope_max_deg", "roughness", "roughness_paper", "step", "clearance")
+SURFACE_LAYER_NAMES = (*_BASE_FLOAT_LAYERS, "known")
+"""The layers that need no locomotion mode: what ``sre.analyze(..., mode_layers=False)`` gives."""
 
 UNKNOWN_MODE = 255
 """Value of the ``mode`` layer where no mode can stand (unknown or lethal for all)."""
@@ -1058,10 +1060,11 @@ class StagedLayers:
                              spec.shape, z0=self.z0, band=spec.support_band_m, with_xy=False)
 
     def finish(self, c_vertices: NDArray[np.float64], c_faces: NDArray[np.int64], rough: NDArray[np.float64],
-               rough_paper: NDArray[np.float64], samples: Any = _NOT_SAMPLED) -> LayerResult:
+               rough_paper: NDArray[np.float64], samples: Any = _NOT_SAMPLED, modes: bool = True) -> LayerResult:
         """Add the roughness layers from the centroid mesh (C, 3) / (G, 3) and its per-face values (G,).
 
-        ``samples``: :meth:`sample_centroid_mesh` of the same mesh, when already taken.
+        ``samples``: :meth:`sample_centroid_mesh` of the same mesh, when already taken. ``modes``
+        False: the layers that need no mode only (:data:`SURFACE_LAYER_NAMES`), no feasibility or cost.
         """
         spec, robot = self.spec, self.robot
         rows, cols = spec.shape
@@ -1080,6 +1083,10 @@ class StagedLayers:
         base = {name: a.astype(np.float32) for name, a in self.base.items()}
         base["roughness"] = roughness.reshape(rows, cols).astype(np.float32)
         base["roughness_paper"] = roughness_p.reshape(rows, cols).astype(np.float32)
+        if not modes:
+            layers = {name: base[name] for name in _BASE_FLOAT_LAYERS}
+            layers["known"] = np.isfinite(base["elevation"]).astype(np.uint8)
+            return LayerResult(grid=self.grid, layers=layers, terms=dict(self.terms))
         return LayerResult(grid=self.grid, layers=mode_layers(base, robot, spec), terms=dict(self.terms))
 
 

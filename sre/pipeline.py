@@ -179,7 +179,8 @@ class _Clock:
 def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, direction: float | None = None,
             robot: RobotProfile | Mapping[str, Any] | list[Any] | None = None,
             params: Params | Mapping[str, Any] | None = None, grid: Mapping[str, Any] | bool | None = None,
-            sensor_fov: Mapping[str, Any] | None = None, sensor: str | SensorModel | None = None) -> Analysis:
+            sensor_fov: Mapping[str, Any] | None = None, sensor: str | SensorModel | None = None,
+            mode_layers: bool = True) -> Analysis:
     """Run the SRE pipeline (SPEC §0-7, plus gridded layers) on one scan.
 
     Parameters
@@ -202,6 +203,11 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     grid : mapping or bool, optional
         Layer grid ``{"size": [x, y], "resolution": r, "yaw_bins": n}`` (:class:`sre.layers.GridSpec`);
         None = the defaults, False = no layers.
+    mode_layers : bool
+        False: only the layers that need no mode (``sre.layers.SURFACE_LAYER_NAMES``: elevation,
+        slopes, roughness, step, clearance, known), without the modes' feasibility and costs and
+        the ``cost`` and ``mode`` layers (what a terrain map fuses: :meth:`sre.TerrainMap.update`
+        with ``scan_layers=False``). The modes' ellipse searches and the report are the same.
     sensor_fov : mapping or (R, 3) array_like, optional
         The field of view the sensor scanned, in the sensor frame: its ray directions (every
         ray, hit or not; e.g. ``scenes.SpinningLidar().directions()``), or ``{"elevation_deg":
@@ -365,7 +371,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         reports = pool.submit(report)
         if staged is not None:
             with clock.stage("layers"):
-                lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper, c_samples())
+                lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper, c_samples(), bool(mode_layers))
                 result.grid, result.layers, result.layer_terms = lr.grid, lr.layers, lr.terms
         clock.set("total", (time.perf_counter() - t_start) * 1e3)
         result.report = reports.result()

@@ -4,7 +4,8 @@ Workload (the mapping issue's): the 30k-point VLP-16-like sweep of the enclosed 
 (as ``vlp16_30k`` in the main benchmark), cast from poses 0.2 m apart along x, each turned a
 little, fused into a 20 m x 20 m map at 0.1 m with 16 yaw bins and the two default modes.
 For every update it records ``TerrainMap.timings_ms``: ``analysis`` (``sre.analyze`` on the
-map's grid), ``observe`` (the move, observation variances, the rays under surfaces and the
+map's grid, without the scan's own feasibility and costs: ``scan_layers=False``, as the service's
+map endpoint updates), ``observe`` (the move, observation variances, the rays under surfaces and the
 lines of sight), ``fuse`` and ``layers`` (clearance, step, feasibility and costs). The peer,
 measured in the same process on the same scans, is ``sre.analyze`` alone on the same grid:
 the ratio says what remembering costs on top of analysing. Memory: the map's state plus its
@@ -69,7 +70,7 @@ def measure(updates: int = 12, warmup: int = 2, ceiling_m: float | None = None,
     rows, peer = [], []
     for k, s in enumerate(scans):
         between_runs()
-        m.update(s.points, pose=s.base_pose, sensor_to_base=s.sensor_to_base, stamp=0.1 * k)
+        m.update(s.points, pose=s.base_pose, sensor_to_base=s.sensor_to_base, stamp=0.1 * k, scan_layers=False)
         t = dict(m.timings_ms)
         t["fusion"] = t["observe"] + t["fuse"] + t["layers"]
         t0 = time.perf_counter()

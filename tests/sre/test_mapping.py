@@ -521,3 +521,20 @@ def test_threads_do_not_change_a_map_with_overhead_content(monkeypatch):
     one, two = (maps[t].to_state()["arrays"] for t in (1, 2))
     assert np.isfinite(one["overhead_z"]).any() and side     # the rays ran on the side thread at least once
     assert one.keys() == two.keys() and all(one[k].tobytes() == two[k].tobytes() for k in one)
+
+
+def test_a_map_fused_without_the_scans_own_mode_layers_is_the_same(short_course):
+    # scan_layers=False (the service's map endpoint): each scan's analysis skips the modes' feasibility
+    # and costs, which fusion does not read; the map's state and layers are the same bytes.
+    from sre.layers import SURFACE_LAYER_NAMES
+
+    full, lean = _map(), _map()
+    for points, kw in short_course.updates():
+        a = full.update(points, **kw)
+        b = lean.update(points, **kw, scan_layers=False)
+        assert tuple(b.layers) == SURFACE_LAYER_NAMES and "feasible/walk" in a.layers
+        assert all(a.layers[n].tobytes() == b.layers[n].tobytes() for n in SURFACE_LAYER_NAMES)
+        assert b.recommended_mode == a.recommended_mode and b.layer_terms.keys() == a.layer_terms.keys()
+    one, two = full.to_state()["arrays"], lean.to_state()["arrays"]
+    assert one.keys() == two.keys() and all(one[k].tobytes() == two[k].tobytes() for k in one)
+    assert all(full.layers[n].tobytes() == lean.layers[n].tobytes() for n in full.layers)
