@@ -89,7 +89,8 @@ def _watch_parent(parent_pid: int) -> None:
 
 class JobMemory:
     """This process's resident memory from ``/proc/self`` (Linux; zeros elsewhere), and what it does
-    with freed memory between jobs (:meth:`settle`)."""
+    with freed memory between jobs (:meth:`settle`). Making one keeps freed memory in this process
+    from then on (:func:`sre.allocator.retain_freed_memory`, a process-wide setting)."""
 
     def __init__(self) -> None:
         self.can_reset_peak = True

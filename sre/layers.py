@@ -129,7 +129,7 @@ from .robot import Mode, RobotProfile
 __all__ = [
     "LAYER_NAMES_BASE", "LAYER_UNITS", "GridSpec", "LayerResult", "StagedLayers", "compute_layers", "prepare_layers",
     "grid_metadata", "layer_names", "footprint_kernels", "world_to_cell", "cell_to_world", "yaw_bin_centers",
-    "yaw_to_bin", "UNKNOWN_MODE", "mode_layers", "step_layer",
+    "yaw_to_bin", "UNKNOWN_MODE", "mode_layers", "step_layer", "SURFACE_LAYER_NAMES", "surface_layers",
 ]
 
 LAYER_NAMES_BASE = ("elevation", "slope_deg", "slope_max_deg", "roughness", "roughness_paper", "step",
@@ -1083,11 +1083,8 @@ class StagedLayers:
         base = {name: a.astype(np.float32) for name, a in self.base.items()}
         base["roughness"] = roughness.reshape(rows, cols).astype(np.float32)
         base["roughness_paper"] = roughness_p.reshape(rows, cols).astype(np.float32)
-        if not modes:
-            layers = {name: base[name] for name in _BASE_FLOAT_LAYERS}
-            layers["known"] = np.isfinite(base["elevation"]).astype(np.uint8)
-            return LayerResult(grid=self.grid, layers=layers, terms=dict(self.terms))
-        return LayerResult(grid=self.grid, layers=mode_layers(base, robot, spec), terms=dict(self.terms))
+        layers = mode_layers(base, robot, spec) if modes else surface_layers(base)
+        return LayerResult(grid=self.grid, layers=layers, terms=dict(self.terms))
 
 
 def mode_layers(base: Mapping[str, NDArray[Any]], robot: RobotProfile, spec: GridSpec) -> dict[str, NDArray[Any]]:
@@ -1123,12 +1120,19 @@ def mode_layers(base: Mapping[str, NDArray[Any]], robot: RobotProfile, spec: Gri
     cost_min = np.take_along_axis(stack, best[None], axis=0)[0]
     mode_layer = np.where(known2 & (cost_min < 1.0), best, UNKNOWN_MODE).astype(np.uint8)
 
-    layers: dict[str, NDArray[Any]] = {name: np.asarray(base[name], dtype=np.float32) for name in _BASE_FLOAT_LAYERS}
-    layers["known"] = known2.astype(np.uint8)
+    layers = surface_layers(base)
     layers["cost"] = cost_min.astype(np.float32)
     layers["mode"] = mode_layer
     layers = {name: layers[name] for name in LAYER_NAMES_BASE}
     layers.update(per_mode)
+    return layers
+
+
+def surface_layers(base: Mapping[str, NDArray[Any]]) -> dict[str, NDArray[Any]]:
+    """The layers of :data:`SURFACE_LAYER_NAMES` from the base layers (float32; ``known`` uint8, where
+    ``elevation`` is finite): what every result has before the modes' layers."""
+    layers: dict[str, NDArray[Any]] = {name: np.asarray(base[name], dtype=np.float32) for name in _BASE_FLOAT_LAYERS}
+    layers["known"] = np.isfinite(base["elevation"]).astype(np.uint8)
     return layers
 
 
