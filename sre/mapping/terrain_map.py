@@ -10,6 +10,7 @@ rules of :mod:`sre.mapping.fusion`.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -25,7 +26,7 @@ from ..pipeline import Analysis, analyze
 from ..robot import RobotProfile
 from ..sensors import get_sensor
 from .._visibility import ConeCounter
-from ._rays import rays_below
+from ._rays import RayWork
 from .fusion import MapState, Observation, derived_layers, fuse, observation_variance
 
 __all__ = ["TerrainMap", "map_layer_names", "MAP_LAYERS", "STATE_VERSION"]
@@ -241,18 +242,21 @@ class TerrainMap:
         elev = np.where(known, lay["elevation"].astype(np.float64), np.nan)
         var = np.where(known, observation_variance(a.grid, elev, a.sensor_origin, p), np.nan)
         below_z = np.where(np.isfinite(state.elevation), state.elevation - p.ray_clear_margin, -np.inf)
-        rays = (a.sensor_origin, a.cloud_world, tuple(a.grid["origin"]), self.spec.resolution, self.spec.shape,
+        ray_args = (a.sensor_origin, a.cloud_world, tuple(a.grid["origin"]), self.spec.resolution, self.spec.shape,
                 below_z.ravel(), p.ray_end_margin)
         # Overhead content needs a line-of-sight test only where this scan does not see overhead itself.
         ask = np.isfinite(state.overhead_z) & np.isfinite(state.elevation) & ~(known & np.isfinite(lay["clearance"]))
-        if p.threads > 1 and ask.any():   # the rays under surfaces (numba, GIL released) beside the lines of sight
-            with ThreadPoolExecutor(max_workers=1, thread_name_prefix="sre-rays") as pool:
-                below_f = pool.submit(rays_below, *rays)
-                through = self._seen_through(a, state, ask)
-                below = below_f.result()
-        else:
-            below = rays_below(*rays)
+        # The rays under surfaces (numba, GIL released) on the other threads, beside the lines of sight;
+        # this thread takes its share of them when it has done those.
+        rays = RayWork(*ray_args, implementation=p.implementation)
+        with ThreadPoolExecutor(max_workers=p.threads - 1, thread_name_prefix="sre-rays") if p.threads > 1 \
+                else contextlib.nullcontext() as pool:
+            helpers = [pool.submit(rays.work) for _ in range(p.threads - 1)]
             through = self._seen_through(a, state, ask)
+            rays.work()
+            for h in helpers:
+                h.result()
+        below = rays.result()
         below = below.reshape(self.spec.shape)
         surface = {n: lay[n] for n in _SURFACE_LAYERS}
         surface.update({n: terms[n] for n in ("relief", "rise")})

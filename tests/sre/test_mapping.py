@@ -48,45 +48,131 @@ def test_observation_variance_has_a_floor():
 
 # --------------------------------------------------------------------------- rays
 
-def _below(origin, points, shape, below_z, end_margin=0.0, r=0.1, grid_origin=(0.0, 0.0)):
+@pytest.fixture(params=["fast", "reference"])
+def implementation(request):
+    return request.param
+
+
+def _below(origin, points, shape, below_z, end_margin=0.0, r=0.1, grid_origin=(0.0, 0.0), implementation="fast"):
     return rays_below(np.asarray(origin, float), np.asarray(points, float), grid_origin, r, shape,
-                      np.asarray(below_z, float).ravel(), end_margin).reshape(shape)
+                      np.asarray(below_z, float).ravel(), end_margin, implementation).reshape(shape)
 
 
-def test_a_level_ray_flags_the_cells_whose_surface_is_above_it():
+def test_a_level_ray_flags_the_cells_whose_surface_is_above_it(implementation):
     below_z = np.full((1, 10), 0.4)                 # surfaces at 0.5 m with the 0.1 m margin
     below_z[0, 3] = 0.6
     below_z[0, 7] = 0.55
-    got = _below([0.05, 0.05, 0.5], [[0.95, 0.05, 0.5]], (1, 10), below_z)
+    got = _below([0.05, 0.05, 0.5], [[0.95, 0.05, 0.5]], (1, 10), below_z, implementation=implementation)
     assert np.flatnonzero(got[0]).tolist() == [3, 7]
 
 
-def test_the_end_of_a_ray_never_clears():
+def test_the_end_of_a_ray_never_clears(implementation):
     below_z = np.full((1, 10), 0.9)                 # every surface above the ray
-    got = _below([0.05, 0.05, 0.5], [[0.95, 0.05, 0.5]], (1, 10), below_z, end_margin=0.22)
+    got = _below([0.05, 0.05, 0.5], [[0.95, 0.05, 0.5]], (1, 10), below_z, end_margin=0.22,
+                 implementation=implementation)
     # The ray stops 0.22 m short of x = 0.95, at x = 0.73: cells 0..7 are passed, 8 and 9 are not.
     assert np.flatnonzero(got[0]).tolist() == list(range(8))
-    got = _below([0.05, 0.05, 0.5], [[0.95, 0.05, 0.5]], (1, 10), below_z, end_margin=0.25)
+    got = _below([0.05, 0.05, 0.5], [[0.95, 0.05, 0.5]], (1, 10), below_z, end_margin=0.25,
+                 implementation=implementation)
     assert np.flatnonzero(got[0]).tolist() == list(range(7))   # ends on the edge of cell 7: not entered
 
 
-def test_a_diagonal_ray_visits_exactly_the_cells_it_crosses():
+def test_a_diagonal_ray_visits_exactly_the_cells_it_crosses(implementation):
     below_z = np.full((4, 4), np.inf)               # every visited cell is flagged
-    got = _below([0.05, 0.05, 1.0], [[0.35, 0.25, 0.0]], (4, 4), below_z)
+    got = _below([0.05, 0.05, 1.0], [[0.35, 0.25, 0.0]], (4, 4), below_z, implementation=implementation)
     # From (0.05, 0.05) to (0.35, 0.25): slope 2/3; crosses x = 0.1 at y = 0.083, y = 0.1 at x = 0.125,
     # x = 0.2 at y = 0.15, y = 0.2 at x = 0.275, x = 0.3 at y = 0.217.
     assert sorted(zip(*np.nonzero(got))) == [(0, 0), (0, 1), (1, 1), (1, 2), (2, 2), (2, 3)]
 
 
-def test_rays_from_outside_the_grid_and_straight_down():
+def test_rays_from_outside_the_grid_and_straight_down(implementation):
     below_z = np.full((2, 2), np.inf)
-    got = _below([-1.0, 0.05, 1.0], [[0.15, 0.05, 0.0]], (2, 2), below_z)    # enters at x = 0
+    got = _below([-1.0, 0.05, 1.0], [[0.15, 0.05, 0.0]], (2, 2), below_z,
+                 implementation=implementation)                          # enters at x = 0
     assert got.tolist() == [[True, True], [False, False]]
-    got = _below([0.15, 0.15, 1.0], [[0.15, 0.15, 0.0]], (2, 2), np.full((2, 2), 0.5))
+    got = _below([0.15, 0.15, 1.0], [[0.15, 0.15, 0.0]], (2, 2), np.full((2, 2), 0.5),
+                 implementation=implementation)
     assert got.tolist() == [[False, False], [False, True]]                # only the cell under it
-    got = _below([5.0, 5.0, 1.0], [[6.0, 6.0, 0.0]], (2, 2), below_z)     # never over the grid
+    got = _below([5.0, 5.0, 1.0], [[6.0, 6.0, 0.0]], (2, 2), below_z,
+                 implementation=implementation)                          # never over the grid
     assert not got.any()
-    assert not _below([0.05, 0.05, 1.0], np.empty((0, 3)), (2, 2), below_z).any()
+    assert not _below([0.05, 0.05, 1.0], np.empty((0, 3)), (2, 2), below_z, implementation=implementation).any()
+
+
+def _random_rays(rng, trial):
+    """A random grid (some cells never seen, some tall surfaces) and rays over and beside it, a share of them
+    grid-aligned or axis-parallel (crossings at exact ties)."""
+    rows, cols = (int(v) for v in rng.integers(1, 40, 2))
+    r = [0.1, 0.05, 0.25, 1.0][trial % 4]
+    go = (float(rng.choice([0.0, -1.3, 0.35])), float(rng.choice([0.0, 2.2, -0.05])))
+    below_z = rng.uniform(-0.5, 2.0, rows * cols)
+    below_z[rng.random(rows * cols) < [0.3, 0.95][trial % 2]] = -np.inf
+    if trial % 3 == 0:
+        below_z = np.round(below_z, 1)
+    origin = np.array([go[0] + rng.uniform(-1, cols * r + 1), go[1] + rng.uniform(-1, rows * r + 1), rng.uniform(0, 2)])
+    if trial % 5 == 0:
+        origin[:2] = np.round(origin[:2] / r) * r + go          # on a cell corner
+    pts = np.column_stack([go[0] + rng.uniform(-1, cols * r + 1, 300), go[1] + rng.uniform(-1, rows * r + 1, 300),
+                           rng.uniform(-0.5, 2.5, 300)])
+    pts[:60, :2] = np.round(pts[:60, :2] / r) * r              # ends on cell corners
+    pts[60:90, 0] = origin[0]                                  # along y
+    pts[90:120, 1] = origin[1]                                 # along x
+    return origin, pts, go, r, (rows, cols), below_z, float(rng.choice([0.0, 0.05, 0.2]))
+
+
+def test_the_block_walk_flags_the_cells_the_cell_walk_flags():
+    rng = np.random.default_rng(7)
+    flagged = 0
+    for trial in range(120):
+        args = _random_rays(rng, trial)
+        fast = rays_below(*args, "fast")
+        assert np.array_equal(fast, rays_below(*args, "reference")), trial
+        flagged += int(fast.sum())
+    assert flagged > 500                    # the rays do pass under surfaces
+
+
+def test_a_ray_under_one_tall_cell_in_an_unseen_block_flags_it(implementation):
+    below_z = np.full((20, 20), -np.inf)
+    below_z[13, 11] = 1.0                   # one surface in the block of rows and columns 8..15
+    got = _below([0.05, 1.35, 0.5], [[1.95, 1.35, 0.5]], (20, 20), below_z, implementation=implementation)
+    assert sorted(zip(*np.nonzero(got))) == [(13, 11)]
+    below_z[13, 11] = 0.5                   # not above the ray (z_lo = 0.5): nothing
+    assert not _below([0.05, 1.35, 0.5], [[1.95, 1.35, 0.5]], (20, 20), below_z, implementation=implementation).any()
+
+
+@pytest.mark.parametrize("end, seen_block, first, n", [
+    ((20.0, 10.0), (slice(0, 8), slice(8, 16)), (4, 8), 11),  # leaves block (0, 0) by its x side at the corner (8, 4)
+    ((10.0, 20.0), (slice(8, 16), slice(0, 8)), (8, 3), 12)])  # by its y side at the corner (4, 8)
+def test_a_ray_through_a_corner_leaves_an_unseen_block_as_the_cell_walk(implementation, end, seen_block, first, n):
+    # 1 m cells: every crossing time is exact, and the ray meets cell corners at exact ties (y first).
+    below_z = np.full((20, 20), -np.inf)
+    below_z[seen_block] = np.inf                              # every visited cell of the next block is flagged
+    got = _below([0.0, 0.0, 1.0], [[end[0], end[1], 0.0]], (20, 20), below_z, r=1.0, implementation=implementation)
+    cells = sorted(zip(*np.nonzero(got)))
+    # From the corner it leaves the unseen block by, up to the corner it leaves the next one by (y first at each).
+    assert cells[0] == first and len(cells) == n
+
+
+def test_rays_shared_between_threads_flag_the_same_cells():
+    from sre.mapping._rays import RAYS_PER_CHUNK, RayWork
+
+    rng = np.random.default_rng(3)
+    below_z = rng.uniform(0.0, 1.0, 40 * 40)
+    n = 3 * RAYS_PER_CHUNK + 5
+    pts = np.column_stack([rng.uniform(0, 4, n), rng.uniform(0, 4, n), rng.uniform(0, 1, n)])
+    args = (np.array([2.0, 2.0, 1.5]), pts, (0.0, 0.0), 0.1, (40, 40), below_z, 0.05)
+    one = rays_below(*args, "fast", 1)
+    assert 0 < one.sum() < one.size
+    for threads in (2, 3, 8):
+        assert np.array_equal(rays_below(*args, "fast", threads), one)
+    job = RayWork(*args)                     # a thread that joins late finds the chunks taken: the same flags
+    job.work()
+    job.work()
+    assert np.array_equal(job.result(), one)
+    part = RayWork(args[0], pts[:RAYS_PER_CHUNK], *args[2:])
+    assert not np.array_equal(part.result(), one)           # the last chunks' rays flag cells of their own
+    with pytest.raises(ValueError, match="implementation"):
+        rays_below(*args, "exact")
 
 
 # --------------------------------------------------------------------------- fusion rules, cell by cell
@@ -519,7 +605,7 @@ def test_threads_do_not_change_a_map_with_overhead_content(monkeypatch):
             m.update(scan.points, pose=pose, sensor_to_base=scan.sensor_to_base, stamp=float(k))
         m.update(gone.points, pose=np.eye(4), sensor_to_base=gone.sensor_to_base, stamp=5.0)
     one, two = (maps[t].to_state()["arrays"] for t in (1, 2))
-    assert np.isfinite(one["overhead_z"]).any() and side     # the rays ran on the side thread at least once
+    assert np.isfinite(one["overhead_z"]).any() and side     # a side thread shared the rays at least once
     assert one.keys() == two.keys() and all(one[k].tobytes() == two[k].tobytes() for k in one)
 
 
