@@ -96,6 +96,7 @@ from typing import Any, Mapping
 import numpy as np
 from numpy.typing import NDArray
 
+from .._numba import kernel
 from ..layers import GridSpec, mode_layers, step_layer
 from ..params import Params
 from ..robot import RobotProfile
@@ -220,7 +221,87 @@ def observation_variance(grid: Mapping[str, Any], elevation: NDArray[np.floating
 
 
 def fuse(state: MapState, obs: Observation, stamp: float, params: Params) -> MapState:
-    """The new state after one scan (module docstring, 3-4). ``state`` is not modified."""
+    """The new state after one scan (module docstring, 3-4). ``state`` is not modified.
+
+    ``params.implementation``: 'fast' (one numba pass over the cells) or 'reference' (numpy, the
+    rules written out array by array); the same bytes (tested).
+    """
+    if params.implementation == "reference":
+        return _fuse_numpy(state, obs, stamp, params)
+    if params.implementation != "fast":
+        raise ValueError(f"`implementation` must be 'fast' or 'reference', got {params.implementation!r}")
+    flat = lambda a, dt: np.ascontiguousarray(a, dtype=dt).reshape(-1)  # noqa: E731
+    surf_m = np.stack([flat(getattr(state, n), np.float32) for n in _SURFACE_FIELDS])
+    surf_o = np.stack([flat(obs.surface[n], np.float32) for n in _SURFACE_FIELDS])
+    surf_new = np.empty_like(surf_m)                      # the new surface fields: views of its rows
+    new = MapState(**{f.name: surf_new[_SURFACE_FIELDS.index(f.name)].reshape(state.shape) if f.name in _SURFACE_FIELDS
+                      else np.empty(state.shape, dtype=getattr(state, f.name).dtype) for f in fields(MapState)})
+    _fuse_cells(flat(state.elevation, np.float64), flat(state.variance, np.float64), flat(state.overhead_z, np.float64),
+                surf_m, flat(state.observed_count, np.uint16), flat(state.last_seen, np.float64),
+                flat(obs.known, np.bool_), flat(obs.elevation, np.float64), flat(obs.variance, np.float64),
+                flat(obs.clearance, np.float64), surf_o, flat(obs.below, np.bool_), flat(obs.through, np.bool_),
+                float(stamp), float(params.height_process_noise), float(params.change_gate),
+                new.elevation.reshape(-1), new.variance.reshape(-1), new.overhead_z.reshape(-1), surf_new,
+                new.observed_count.reshape(-1), new.last_seen.reshape(-1))
+    return new
+
+
+@kernel(cache=True, nogil=True)
+def _fuse_cells(e_m, v_m0, over_m, surf_m, count_m, seen_m, has_o, e_o, v_o, clear_o, surf_o, below, through,
+                stamp, q, gate, e_n, v_n, over_n, surf_n, count_n, seen_n):  # pragma: no cover - numba
+    """:func:`_fuse_numpy` cell by cell (flat arrays; the surface fields as rows of (6, cells) arrays)."""
+    for c in range(e_m.shape[0]):
+        known_m = math.isfinite(e_m[c])
+        has = has_o[c]
+        age = max(stamp - seen_m[c], 0.0) if math.isfinite(seen_m[c]) else 0.0
+        vm = v_m0[c] + q * age
+        take = False
+        kalman = False
+        if has:
+            take = (not known_m) or below[c] or abs(e_o[c] - e_m[c]) > gate * math.sqrt(vm + v_o[c])
+            kalman = known_m and not take
+        drop = (not has) and known_m and below[c]
+        if take:
+            e = e_o[c]
+            v = v_o[c]
+        elif kalman:
+            v = 1.0 / (1.0 / vm + 1.0 / v_o[c])
+            e = v * (e_m[c] / vm + e_o[c] / v_o[c])
+        elif drop:
+            e = np.nan
+            v = np.inf
+        else:
+            e = e_m[c]
+            v = v_m0[c]
+        e_n[c] = e
+        v_n[c] = v
+        for k in range(surf_m.shape[0]):
+            o = surf_o[k, c]
+            if drop:
+                surf_n[k, c] = np.nan
+            elif take or (kalman and math.isfinite(o)):
+                surf_n[k, c] = o
+            else:
+                surf_n[k, c] = surf_m[k, c]
+        fresh = take or (has and not known_m)
+        if has and math.isfinite(clear_o[c]):
+            over = e_o[c] + clear_o[c]
+        elif has and fresh:
+            over = np.inf
+        elif through[c] and (known_m or has):
+            over = np.inf
+        else:
+            over = over_m[c]
+        if drop or not math.isfinite(e):
+            over = np.nan
+        over_n[c] = over
+        seen = has or below[c] or through[c]
+        count_n[c] = count_m[c] + 1 if seen and count_m[c] < MAX_OBSERVED_COUNT else count_m[c]
+        seen_n[c] = stamp if seen else seen_m[c]
+
+
+def _fuse_numpy(state: MapState, obs: Observation, stamp: float, params: Params) -> MapState:
+    """:func:`fuse` in numpy, rule by rule over whole arrays (the reference)."""
     known_m = np.isfinite(state.elevation)
     has = obs.known
     age = np.where(np.isfinite(state.last_seen), np.maximum(stamp - state.last_seen, 0.0), 0.0)

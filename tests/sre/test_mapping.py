@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import pickle
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -199,14 +200,20 @@ def _obs(known, elevation, variance, clearance=None, below=None, through=None, *
                        through=np.array(through if through is not None else [False] * n)[None])
 
 
-def test_kalman_update_gate_and_process_noise():
+@pytest.fixture(params=["fast", "reference"])
+def fuse_with(request):
+    """:func:`fuse` by one implementation (the numba pass or the numpy rules)."""
+    return lambda state, obs, stamp, params: fuse(state, obs, stamp, replace(params, implementation=request.param))
+
+
+def test_kalman_update_gate_and_process_noise(fuse_with):
     p = sre.Params(height_process_noise=1e-5, change_gate=3.0)
     # Cells: 0 unknown -> takes the observation; 1 consistent -> Kalman; 2 a 0.5 m jump -> replaced;
     # 3 not observed -> unchanged.
     s = _state(elevation=[np.nan, 0.0, 0.0, 0.2], variance=[np.inf, 1e-4, 1e-4, 1e-4],
                last_seen=[np.nan, 0.0, 0.0, 0.0], overhead_z=[np.nan, np.inf, np.inf, np.inf])
     o = _obs([True, True, True, False], [0.3, 0.01, 0.5, np.nan], [2e-4, 1e-4, 1e-4, np.nan])
-    new = fuse(s, o, 10.0, p)
+    new = fuse_with(s, o, 10.0, p)
     v_m = 1e-4 + 1e-5 * 10.0                       # prior variance after 10 s of process noise
     v = 1.0 / (1.0 / v_m + 1.0 / 1e-4)
     assert new.elevation[0].tolist() == pytest.approx([0.3, v * (0.01 / 1e-4), 0.5, 0.2])
@@ -215,17 +222,17 @@ def test_kalman_update_gate_and_process_noise():
     assert new.last_seen[0, :3].tolist() == [10.0] * 3 and new.last_seen[0, 3] == 0.0
     # The gate is 3 sqrt(v_m + v_o) = 3 sqrt(2e-4 + 1e-4) = 0.052 m: a 4 cm change is averaged, 6 cm replaces.
     for dz, replaced in ((0.04, False), (0.06, True)):
-        one = fuse(_state(elevation=[0.0], variance=[v_m - 1e-4], last_seen=[0.0], overhead_z=[np.inf]),
+        one = fuse_with(_state(elevation=[0.0], variance=[v_m - 1e-4], last_seen=[0.0], overhead_z=[np.inf]),
                    _obs([True], [dz], [1e-4]), 10.0, p)
         assert bool(one.elevation[0, 0] == pytest.approx(dz)) is replaced
 
 
-def test_rays_under_a_surface_replace_or_drop_it():
+def test_rays_under_a_surface_replace_or_drop_it(fuse_with):
     s = _state(elevation=[0.5, 0.5, 0.0], variance=[1e-4] * 3, last_seen=[0.0] * 3, overhead_z=[np.inf] * 3,
                slope_deg=[5.0] * 3, observed_count=[4] * 3)
     o = _obs([True, False, False], [0.49, np.nan, np.nan], [1e-4, np.nan, np.nan], below=[True, True, False],
              slope_deg=[1.0, np.nan, np.nan])
-    new = fuse(s, o, 1.0, P)
+    new = fuse_with(s, o, 1.0, P)
     # 0: a ray passed under it and the scan sees a surface: replaced (not averaged, though within the gate).
     assert new.elevation[0, 0] == 0.49 and new.variance[0, 0] == 1e-4 and new.slope_deg[0, 0] == 1.0
     # 1: the surface is gone and nothing was seen instead: unknown, but seen (counted).
@@ -235,31 +242,67 @@ def test_rays_under_a_surface_replace_or_drop_it():
     assert (new.elevation[0, 2], new.slope_deg[0, 2], new.observed_count[0, 2]) == (0.0, 5.0, 4)
 
 
-def test_surface_fields_take_the_newest_finite_value():
+def test_surface_fields_take_the_newest_finite_value(fuse_with):
     s = _state(elevation=[0.0, 0.0], variance=[1e-4] * 2, last_seen=[0.0] * 2, overhead_z=[np.inf] * 2,
                roughness=[0.2, 0.2], slope_deg=[3.0, 3.0])
     o = _obs([True, True], [0.0, 0.5], [1e-4] * 2, roughness=[np.nan, np.nan], slope_deg=[1.0, 2.0])
-    new = fuse(s, o, 0.1, P)
+    new = fuse_with(s, o, 0.1, P)
     assert new.slope_deg[0].tolist() == [1.0, 2.0]
     assert new.roughness[0, 0] == np.float32(0.2)        # fused cell: a NaN in the scan keeps the map's value
     assert math.isnan(new.roughness[0, 1])               # replaced cell: the scan's value, NaN included
 
 
-def test_overhead_content_rules():
+def test_overhead_content_rules(fuse_with):
     # 0: the scan sees a table at 0.7 m; 1: sees nothing overhead, no line of sight through the old one;
     # 2: sees nothing overhead and saw through the old one; 3: replaced cell sees nothing; 4: not observed but
     # seen through.
     s = _state(elevation=[0.0] * 5, variance=[1e-4] * 5, last_seen=[0.0] * 5, overhead_z=[1.0] * 5)
     o = _obs([True, True, True, True, False], [0.0, 0.0, 0.0, 0.5, np.nan], [1e-4] * 4 + [np.nan],
              clearance=[0.7, np.inf, np.inf, np.inf, np.nan], through=[False, False, True, False, True])
-    new = fuse(s, o, 0.1, P)
+    new = fuse_with(s, o, 0.1, P)
     assert new.overhead_z[0].tolist() == pytest.approx([0.7, 1.0, math.inf, math.inf, math.inf])
 
 
-def test_observed_count_saturates():
+def test_observed_count_saturates(fuse_with):
     s = _state(elevation=[0.0], variance=[1e-4], last_seen=[0.0], overhead_z=[np.inf],
                observed_count=[MAX_OBSERVED_COUNT])
-    assert fuse(s, _obs([True], [0.0], [1e-4]), 1.0, P).observed_count[0, 0] == MAX_OBSERVED_COUNT
+    assert fuse_with(s, _obs([True], [0.0], [1e-4]), 1.0, P).observed_count[0, 0] == MAX_OBSERVED_COUNT
+
+
+def test_the_fast_fuse_gives_the_reference_bytes():
+    # Random states and observations over every case of the rules: unknown / known cells, seen or not,
+    # inside and outside the gate, rays under, lines of sight through, NaN surface values, a saturated count.
+    rng = np.random.default_rng(11)
+    shape = (30, 40)
+    pick = lambda *choices: rng.choice(np.array(choices, dtype=float), shape)  # noqa: E731
+    for trial in range(6):
+        s = MapState.unknown(shape)
+        s.elevation = np.where(rng.random(shape) < 0.3, np.nan, rng.normal(0.0, 0.05, shape))
+        s.variance = np.where(np.isnan(s.elevation), np.inf, rng.uniform(1e-6, 1e-3, shape))
+        s.last_seen = np.where(rng.random(shape) < 0.2, np.nan, rng.uniform(0.0, 8.0, shape))  # some after 6 s
+        s.overhead_z = np.where(np.isnan(s.elevation), np.nan, pick(np.inf, 1.2, 0.8))
+        s.observed_count = rng.choice(np.array([0, 3, MAX_OBSERVED_COUNT], dtype=np.uint16), shape)
+        for name in ("slope_deg", "slope_max_deg", "roughness", "roughness_paper", "relief", "rise"):
+            setattr(s, name, np.where(rng.random(shape) < 0.3, np.nan, rng.uniform(0, 30, shape)).astype(np.float32))
+        known = rng.random(shape) < 0.6
+        elevation = np.where(known, s.elevation + rng.normal(0.0, 0.04, shape), np.nan)
+        elevation = np.where(known & np.isnan(elevation), 0.1, elevation)
+        surface = {n: np.where(rng.random(shape) < 0.3, np.nan, rng.uniform(0, 30, shape)).astype(np.float32)
+                   for n in ("slope_deg", "slope_max_deg", "roughness", "roughness_paper", "relief", "rise")}
+        variance = np.where(known, rng.uniform(1e-6, 1e-3, shape), np.nan)
+        o = Observation(known=known, elevation=elevation, variance=variance,
+                        clearance=np.where(known, pick(np.inf, 0.6, np.nan), np.nan), surface=surface,
+                        below=rng.random(shape) < 0.2, through=rng.random(shape) < 0.2)
+        p = replace(P, height_process_noise=[0.0, 1e-5][trial % 2])
+        fast = fuse(s, o, 6.0, p).arrays()
+        ref = fuse(s, o, 6.0, replace(p, implementation="reference")).arrays()
+        assert fast.keys() == ref.keys()
+        for name in fast:
+            assert fast[name].dtype == ref[name].dtype and fast[name].tobytes() == ref[name].tobytes(), name
+    bad = replace(P)
+    object.__setattr__(bad, "implementation", "exact")        # past Params' own check
+    with pytest.raises(ValueError, match="implementation"):
+        fuse(s, o, 6.0, bad)
 
 
 def test_moving_shifts_by_whole_cells_and_drops_what_leaves():
