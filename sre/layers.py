@@ -487,6 +487,15 @@ def check_footprints(robot: RobotProfile, spec: GridSpec) -> None:
         footprint_half_width(m, spec.resolution, spec.footprint_inflation)
 
 
+@lru_cache(maxsize=64)
+def _footprint_kernels_kept(mode: Mode, resolution: float, yaw_bins: int, inflation: float) -> NDArray[np.bool_]:
+    """:func:`footprint_kernels`, computed once per mode and grid (read-only: the layers of every scan and map
+    update share it; 0.4 ms per mode saved per call)."""
+    kern = footprint_kernels(mode, resolution, yaw_bins, inflation)
+    kern.setflags(write=False)
+    return kern
+
+
 def footprint_kernels(mode: Mode, resolution: float, yaw_bins: int, inflation: float = 0.0) -> NDArray[np.bool_]:
     """Cells covered by a mode's footprint ellipse, per yaw bin.
 
@@ -1060,11 +1069,13 @@ class StagedLayers:
                              spec.shape, z0=self.z0, band=spec.support_band_m, with_xy=False)
 
     def finish(self, c_vertices: NDArray[np.float64], c_faces: NDArray[np.int64], rough: NDArray[np.float64],
-               rough_paper: NDArray[np.float64], samples: Any = _NOT_SAMPLED, modes: bool = True) -> LayerResult:
+               rough_paper: NDArray[np.float64], samples: Any = _NOT_SAMPLED, modes: bool = True,
+               implementation: str = "fast") -> LayerResult:
         """Add the roughness layers from the centroid mesh (C, 3) / (G, 3) and its per-face values (G,).
 
         ``samples``: :meth:`sample_centroid_mesh` of the same mesh, when already taken. ``modes``
         False: the layers that need no mode only (:data:`SURFACE_LAYER_NAMES`), no feasibility or cost.
+        ``implementation``: :func:`mode_layers`'.
         """
         spec, robot = self.spec, self.robot
         rows, cols = spec.shape
@@ -1083,11 +1094,12 @@ class StagedLayers:
         base = {name: a.astype(np.float32) for name, a in self.base.items()}
         base["roughness"] = roughness.reshape(rows, cols).astype(np.float32)
         base["roughness_paper"] = roughness_p.reshape(rows, cols).astype(np.float32)
-        layers = mode_layers(base, robot, spec) if modes else surface_layers(base)
+        layers = mode_layers(base, robot, spec, implementation) if modes else surface_layers(base)
         return LayerResult(grid=self.grid, layers=layers, terms=dict(self.terms))
 
 
-def mode_layers(base: Mapping[str, NDArray[Any]], robot: RobotProfile, spec: GridSpec) -> dict[str, NDArray[Any]]:
+def mode_layers(base: Mapping[str, NDArray[Any]], robot: RobotProfile, spec: GridSpec,
+                implementation: str = "fast") -> dict[str, NDArray[Any]]:
     """Every layer from the base layers, by the definitions of the module docstring.
 
     Parameters
@@ -1099,6 +1111,10 @@ def mode_layers(base: Mapping[str, NDArray[Any]], robot: RobotProfile, spec: Gri
     robot : RobotProfile
     spec : GridSpec
         Resolution, yaw bins, footprint inflation and clearance margin.
+    implementation : {'fast', 'reference'}
+        'fast': each mode's admissibility and cost, and the cheapest mode, in numba passes over the
+        cells (float32 arithmetic as numpy does it: the same bytes; float32 base layers only, else
+        as 'reference'); 'reference': numpy, term by term.
 
     Returns
     -------
@@ -1107,18 +1123,25 @@ def mode_layers(base: Mapping[str, NDArray[Any]], robot: RobotProfile, spec: Gri
         then ``feasible/<m>`` (yaw_bins, rows, cols) uint8 and ``cost/<m>`` (rows, cols) float32
         per mode, in the robot's order.
     """
+    if implementation not in ("fast", "reference"):
+        raise ValueError(f"`implementation` must be 'fast' or 'reference', got {implementation!r}")
     known2 = np.isfinite(base["elevation"])
+    fast = implementation == "fast" and all(np.asarray(base[n]).dtype == np.float32 for n in _COST_INPUTS)
     per_mode: dict[str, NDArray[Any]] = {}
     costs = []
     for m in robot.modes:
-        feasible, cost = _mode_layers(m, base, known2, spec)
-        per_mode[f"feasible/{m.name}"] = feasible.astype(np.uint8)
+        feasible, cost = (_mode_layers_fast if fast else _mode_layers)(m, base, known2, spec)
+        per_mode[f"feasible/{m.name}"] = feasible.view(np.uint8) if fast else feasible.astype(np.uint8)
         per_mode[f"cost/{m.name}"] = cost.astype(np.float32)
         costs.append(cost)
-    stack = np.stack(costs)
-    best = np.argmin(np.where(np.isnan(stack), np.inf, stack), axis=0)
-    cost_min = np.take_along_axis(stack, best[None], axis=0)[0]
-    mode_layer = np.where(known2 & (cost_min < 1.0), best, UNKNOWN_MODE).astype(np.uint8)
+    if fast:
+        cost_min, mode_layer = _cheapest(np.stack(costs).reshape(len(costs), -1), known2.reshape(-1), UNKNOWN_MODE)
+        cost_min, mode_layer = cost_min.reshape(known2.shape), mode_layer.reshape(known2.shape)
+    else:
+        stack = np.stack(costs)
+        best = np.argmin(np.where(np.isnan(stack), np.inf, stack), axis=0)
+        cost_min = np.take_along_axis(stack, best[None], axis=0)[0]
+        mode_layer = np.where(known2 & (cost_min < 1.0), best, UNKNOWN_MODE).astype(np.uint8)
 
     layers = surface_layers(base)
     layers["cost"] = cost_min.astype(np.float32)
@@ -1359,14 +1382,112 @@ def prepare_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
     return StagedLayers(spec=spec, robot=robot, grid=grid, known=known, z0=z0, base=base, terms=terms)
 
 
+#: The base layers a mode's admissibility and cost read.
+_COST_INPUTS = ("slope_deg", "roughness", "step", "clearance")
+
+
+def _mode_layers_fast(m: Mode, base: Mapping[str, NDArray[np.float32]], known: NDArray[np.bool_],
+                      spec: GridSpec) -> tuple[NDArray[np.bool_], NDArray[np.float32]]:
+    """:func:`_mode_layers` with the cell-wise parts in numba (float32 base layers; the same bytes)."""
+    f4 = np.float32
+    flat = [np.ascontiguousarray(base[n]).reshape(-1) for n in _COST_INPUTS]
+    limits = np.array([m.max_slope_deg, m.max_roughness, m.max_step, m.height, spec.clearance_margin], dtype=f4)
+    weights = np.array([m.w_slope, m.w_roughness, m.w_step, m.w_clearance, float(sum(
+        (m.w_slope, m.w_roughness, m.w_step, m.w_clearance)))], dtype=f4)
+    ok, raw = _admissible_and_raw(*flat, known.reshape(-1), limits, weights)
+    feasible = _erode(ok.reshape(known.shape), _footprint_kernels_kept(m, spec.resolution, spec.yaw_bins,
+                                                                       spec.footprint_inflation))
+    cost = _cost_from_raw(raw, feasible.reshape(feasible.shape[0], -1), known.reshape(-1), f4(_COST_MAX_TRAVERSABLE))
+    return feasible, cost.reshape(known.shape)
+
+
+@kernel(cache=True, inline="always")
+def _clip01(x):
+    """``np.nan_to_num(np.clip(x, 0, 1), nan=1)`` of one float32 (numpy's clip: NaN stays, max then min)."""
+    if x != x:
+        return np.float32(1.0)
+    lo = np.float32(0.0)
+    hi = np.float32(1.0)
+    v = x if x > lo else lo
+    return v if v < hi else hi
+
+
+@kernel(cache=True, nogil=True)
+def _admissible_and_raw(slope, rough, step, clear, known, limits, weights):  # pragma: no cover - numba
+    """Per cell: admissible (known, every limit met) and the weighted cost terms' mean, in float32
+    (:func:`_mode_layers`' expressions, operation by operation; ``weights[4]`` their sum, 0: raw 0)."""
+    n = slope.shape[0]
+    ok = np.empty(n, dtype=np.bool_)
+    raw = np.empty(n, dtype=np.float32)
+    ms, mr, mst, h, cm = limits[0], limits[1], limits[2], limits[3], limits[4]
+    ws, wr, wst, wc, wtot = weights[0], weights[1], weights[2], weights[3], weights[4]
+    one = np.float32(1.0)
+    for c in range(n):
+        s, r, st, cl = slope[c], rough[c], step[c], clear[c]
+        ok[c] = known[c] and s <= ms and r <= mr and st <= mst and cl >= h
+        if wtot > 0:
+            margin = (cl - h) / cm
+            if margin == margin:          # np.clip(margin, 0, 1), NaN kept
+                margin = margin if margin > np.float32(0.0) else np.float32(0.0)
+                margin = margin if margin < one else one
+            raw[c] = (ws * _clip01(s / ms) + wr * _clip01(r / mr) + wst * _clip01(st / mst)
+                      + wc * _clip01(one - margin)) / wtot
+        else:
+            raw[c] = np.float32(0.0)
+    return ok, raw
+
+
+@kernel(cache=True, nogil=True)
+def _cost_from_raw(raw, feasible, known, cost_max):  # pragma: no cover - numba
+    """``where(any yaw bin feasible, min(raw, cost_max), 1)``, NaN where unknown (float32)."""
+    nk, n = feasible.shape
+    cost = np.empty(n, dtype=np.float32)
+    for c in range(n):
+        if not known[c]:
+            cost[c] = np.nan
+            continue
+        fits = False
+        for k in range(nk):
+            if feasible[k, c]:
+                fits = True
+                break
+        v = raw[c]
+        cost[c] = (v if v != v or v < cost_max else cost_max) if fits else np.float32(1.0)
+    return cost
+
+
+@kernel(cache=True, nogil=True)
+def _cheapest(costs, known, unknown_mode):  # pragma: no cover - numba
+    """Per cell the cheapest mode's cost (NaN counts as +inf; the first of equal ones, as ``np.argmin``)
+    and the mode layer: its index where known and that cost < 1, else ``unknown_mode``."""
+    nm, n = costs.shape
+    cost_min = np.empty(n, dtype=costs.dtype)
+    mode = np.empty(n, dtype=np.uint8)
+    for c in range(n):
+        best = 0
+        bv = costs[0, c]
+        if bv != bv:
+            bv = np.inf
+        for k in range(1, nm):
+            v = costs[k, c]
+            if v == v and v < bv:
+                best = k
+                bv = v
+        cm = costs[best, c]
+        cost_min[c] = cm
+        mode[c] = best if known[c] and cm < 1.0 else unknown_mode
+    return cost_min, mode
+
+
 def _mode_layers(m: Mode, base: Mapping[str, NDArray[np.float64]], known: NDArray[np.bool_],
                  spec: GridSpec) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
-    """(yaw_bins, rows, cols) feasibility and (rows, cols) cost of one mode (see the module docstring)."""
+    """(yaw_bins, rows, cols) feasibility and (rows, cols) cost of one mode (see the module docstring);
+    the numpy reference of :func:`_mode_layers_fast`."""
     slope, rough, step, clear = base["slope_deg"], base["roughness"], base["step"], base["clearance"]
     height = m.height
     ok = (known & (slope <= m.max_slope_deg) & (rough <= m.max_roughness) & (step <= m.max_step)
           & (clear >= height))
-    feasible = _erode(ok, footprint_kernels(m, spec.resolution, spec.yaw_bins, spec.footprint_inflation))
+    feasible = _erode(ok, _footprint_kernels_kept(m, spec.resolution, spec.yaw_bins, spec.footprint_inflation))
 
     def term(x: NDArray[np.float64]) -> NDArray[np.float64]:
         return np.nan_to_num(np.clip(x, 0.0, 1.0), nan=1.0)

@@ -371,7 +371,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         reports = pool.submit(report)
         if staged is not None:
             with clock.stage("layers"):
-                lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper, c_samples(), bool(mode_layers))
+                lr = staged.finish(c_mesh.vertices, c_mesh.faces, rough, rough_paper, c_samples(), bool(mode_layers),
+                                   p.implementation)
                 result.grid, result.layers, result.layer_terms = lr.grid, lr.layers, lr.terms
         clock.set("total", (time.perf_counter() - t_start) * 1e3)
         result.report = reports.result()

@@ -344,8 +344,8 @@ def _fuse_numpy(state: MapState, obs: Observation, stamp: float, params: Params)
 
 
 def derived_layers(state: MapState, robot: RobotProfile, spec: GridSpec,
-                   stamp_origin: float) -> dict[str, NDArray[Any]]:
-    """Every layer of the map from its state (module docstring, 5).
+                   stamp_origin: float, implementation: str = "fast") -> dict[str, NDArray[Any]]:
+    """Every layer of the map from its state (module docstring, 5); ``implementation``: :func:`mode_layers`'.
 
     ``observed_count`` (uint16) and ``last_seen`` (float32, ``last_seen - stamp_origin`` [s],
     NaN where never seen) follow the base layers, before the per-mode ones.
@@ -363,7 +363,7 @@ def derived_layers(state: MapState, robot: RobotProfile, spec: GridSpec,
         "step": step_layer(elev, state.relief, state.rise).astype(np.float32),
         "clearance": clear.astype(np.float32),
     }
-    layers = mode_layers(base, robot, spec)
+    layers = mode_layers(base, robot, spec, implementation)
     names = list(layers)
     split = next(i for i, n in enumerate(names) if "/" in n) if any("/" in n for n in names) else len(names)
     out = {n: layers[n] for n in names[:split]}

@@ -299,7 +299,8 @@ class TerrainMap:
         """Every layer (:func:`map_layer_names`), derived from the state when first read after a change."""
         if self._layers is None:
             self._layers = derived_layers(self._state, self.robot, self.spec,
-                                          0.0 if self.stamp_origin is None else self.stamp_origin)
+                                          0.0 if self.stamp_origin is None else self.stamp_origin,
+                                          self.params.implementation)
         return self._layers
 
     def _refresh(self) -> None:

@@ -691,3 +691,55 @@ def test_support_layer_kernel_equals_the_numpy_reference_bit_for_bit(case):
     if case != "empty":
         assert fast.known.sum() > 100 and np.isfinite(fast.elevation[fast.known]).all()
         assert np.isnan(fast.elevation[~fast.known]).all() and (fast.relief[~fast.known] == 0).all()
+
+
+def _random_base(rng, shape):
+    """Random float32 base layers: unknown cells, NaN and zero terms, infinite and missing clearance around
+    a known middle whose terms lie around the default modes' limits (so that footprints fit in places)."""
+    inner = (slice(5, shape[0] - 5), slice(8, shape[1] - 8))
+    base = {"elevation": np.where(rng.random(shape) < 0.2, np.nan, rng.normal(0.0, 0.1, shape)).astype(np.float32)}
+    base["elevation"][inner] = 0.0
+    for name, hi, inner_hi in (("slope_deg", 60.0, 30.5), ("slope_max_deg", 60.0, 40.0), ("roughness", 0.3, 0.203),
+                               ("step", 0.5, 0.203), ("roughness_paper", 0.3, 0.3)):
+        v = rng.uniform(0.0, hi, shape)
+        v[rng.random(shape) < 0.1] = np.nan
+        v[inner] = rng.uniform(0.0, inner_hi, v[inner].shape)
+        v[rng.random(shape) < 0.05] = 0.0
+        base[name] = v.astype(np.float32)
+    clear = rng.uniform(0.0, 2.5, shape)
+    clear[rng.random(shape) < 0.3] = np.inf
+    clear[rng.random(shape) < 0.1] = np.nan
+    clear[inner] = np.where(rng.random(clear[inner].shape) < 0.98, np.inf, rng.uniform(0.3, 2.0, clear[inner].shape))
+    base["clearance"] = clear.astype(np.float32)
+    return base
+
+
+def test_the_fast_mode_layers_give_the_reference_bytes():
+    # Each mode's admissibility, its cost in float32 as numpy computes it, and the cheapest mode: the numba
+    # passes against the numpy expressions, on random layers, for the default robot and one with zero
+    # cost weights and a step limit exactly on the values.
+    from sre.layers import mode_layers
+
+    rng = np.random.default_rng(5)
+    flat = RobotProfile([Mode("low", (-0.3, -0.2, 0.0), (0.3, 0.2, 0.5), max_step=0.25, w_slope=0.0,
+                              w_roughness=0.0, w_step=0.0, w_clearance=0.0)])
+    # Two equal modes (ties: the first is the cheapest), and a small footprint 0.5 m ahead of the base, whose
+    # own cell's terms (NaN, past the limits: a cost clipped at its ceiling) count although it is not under it.
+    twins = RobotProfile([Mode("a", (-0.1, -0.1, 0.0), (0.1, 0.1, 0.5)), Mode("b", (-0.1, -0.1, 0.0), (0.1, 0.1, 0.5))])
+    ahead = RobotProfile([Mode("ahead", (0.4, -0.1, 0.0), (0.6, 0.1, 0.5), w_clearance=2.0)])
+    for trial in range(16):
+        base = _random_base(rng, (37, 53))
+        base["step"][::7, ::5] = np.float32(0.25)
+        spec = GridSpec.from_mapping({"size": [5.3, 3.7], "resolution": 0.1, "yaw_bins": [4, 8, 16][trial % 3]})
+        robot = (default_robot(), flat, twins, ahead)[trial % 4]
+        fast = mode_layers(base, robot, spec, "fast")
+        ref = mode_layers(base, robot, spec, "reference")
+        assert list(fast) == list(ref)
+        for name in fast:
+            assert fast[name].dtype == ref[name].dtype and fast[name].tobytes() == ref[name].tobytes(), name
+        assert np.isfinite(fast[f"cost/{robot.modes[0].name}"]).any() and (fast["mode"] != UNKNOWN_MODE).any()
+    as64 = {name: a.astype(np.float64) for name, a in base.items()}         # not float32: the numpy path
+    assert all(mode_layers(as64, robot, spec, "fast")[n].tobytes() == mode_layers(as64, robot, spec, "reference")[n]
+               .tobytes() for n in fast)
+    with pytest.raises(ValueError, match="implementation"):
+        mode_layers(base, robot, spec, "exact")
