@@ -1392,9 +1392,9 @@ def _mode_layers_fast(m: Mode, base: Mapping[str, NDArray[np.float32]], known: N
     f4 = np.float32
     flat = [np.ascontiguousarray(base[n]).reshape(-1) for n in _COST_INPUTS]
     limits = np.array([m.max_slope_deg, m.max_roughness, m.max_step, m.height, spec.clearance_margin], dtype=f4)
-    weights = np.array([m.w_slope, m.w_roughness, m.w_step, m.w_clearance, float(sum(
-        (m.w_slope, m.w_roughness, m.w_step, m.w_clearance)))], dtype=f4)
-    ok, raw = _admissible_and_raw(*flat, known.reshape(-1), limits, weights)
+    wtot = float(sum((m.w_slope, m.w_roughness, m.w_step, m.w_clearance)))
+    weights = np.array([m.w_slope, m.w_roughness, m.w_step, m.w_clearance, wtot], dtype=f4)
+    ok, raw = _admissible_and_raw(*flat, known.reshape(-1), limits, weights, wtot > 0)
     feasible = _erode(ok.reshape(known.shape), _footprint_kernels_kept(m, spec.resolution, spec.yaw_bins,
                                                                        spec.footprint_inflation))
     cost = _cost_from_raw(raw, feasible.reshape(feasible.shape[0], -1), known.reshape(-1), f4(_COST_MAX_TRAVERSABLE))
@@ -1412,10 +1412,13 @@ def _clip01(x):
     return v if v < hi else hi
 
 
-@kernel(cache=True, nogil=True)
-def _admissible_and_raw(slope, rough, step, clear, known, limits, weights):  # pragma: no cover - numba
+# error_model "numpy": a division by zero gives inf or NaN, as numpy's (a clearance margin below float32's
+# smallest number is 0 there), not ZeroDivisionError.
+@kernel(cache=True, nogil=True, error_model="numpy")
+def _admissible_and_raw(slope, rough, step, clear, known, limits, weights, weighted):  # pragma: no cover - numba
     """Per cell: admissible (known, every limit met) and the weighted cost terms' mean, in float32
-    (:func:`_mode_layers`' expressions, operation by operation; ``weights[4]`` their sum, 0: raw 0)."""
+    (:func:`_mode_layers`' expressions, operation by operation; ``weights[4]`` their sum; ``weighted``
+    False (the sum is 0): raw 0)."""
     n = slope.shape[0]
     ok = np.empty(n, dtype=np.bool_)
     raw = np.empty(n, dtype=np.float32)
@@ -1425,7 +1428,7 @@ def _admissible_and_raw(slope, rough, step, clear, known, limits, weights):  # p
     for c in range(n):
         s, r, st, cl = slope[c], rough[c], step[c], clear[c]
         ok[c] = known[c] and s <= ms and r <= mr and st <= mst and cl >= h
-        if wtot > 0:
+        if weighted:
             margin = (cl - h) / cm
             if margin == margin:          # np.clip(margin, 0, 1), NaN kept
                 margin = margin if margin > np.float32(0.0) else np.float32(0.0)

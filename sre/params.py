@@ -44,12 +44,14 @@ class Params:
     """Analysis parameters (SPEC §0-7; §9 for terrain maps). Metres; degrees where named ``_deg``."""
 
     implementation: Literal["fast", "reference"] = _p(
-        "fast", "", "-", "'fast': numba Delaunay (incremental insertion) and cell-bucketed sums; 'reference': qhull "
-        "and k-d trees (slower; the same results up to ties between equally valid triangulations).")
+        "fast", "", "-", "'fast': numba Delaunay (incremental insertion), cell-bucketed sums and numba passes over "
+        "the cells (mode layers, a map's fusion, its rays by blocks); 'reference': qhull, k-d trees, numpy and the "
+        "cell-by-cell ray walk (slower; the same results up to ties between equally valid triangulations).")
     threads: int = _p(
         2, "", "-", "Threads for independent stages (the virtual plane and ellipses beside the mesh, the centroid "
-        "mesh beside the normal averaging; >= 3: also two halves of each triangulation at once); 1 = one after the "
-        "other. 1 and 2 give identical results; >= 3 the same up to equally valid diagonals at exact ties.")
+        "mesh beside the normal averaging, a map's rays shared between them; >= 3: also two halves of each "
+        "triangulation at once); 1 = one after the other. 1 and 2 give identical results; >= 3 the same up to "
+        "equally valid diagonals at exact ties.")
     # §0 / §1: range filter and voxel filter
     r_min: float = _p(0.1, "m", "§0", "Drop points nearer than this to the sensor origin.")
     r_max: float = _p(100.0, "m", "§0", "Drop points farther than this from the sensor origin.")

@@ -232,8 +232,8 @@ def _rays_blocks_py(origin, points, ox, oy, r, rows, cols, below_z, end_margin,
                 break
 
 
-_KERNELS = {"fast": kernel(cache=True, nogil=True)(_rays_blocks_py),
-            "reference": kernel(cache=True, nogil=True)(_rays_cells_py)}
+_KERNELS = {"fast": kernel(cache=True, nogil=True, error_model="numpy")(_rays_blocks_py),
+            "reference": kernel(cache=True, nogil=True, error_model="numpy")(_rays_cells_py)}
 
 
 class RayWork:

@@ -246,7 +246,7 @@ def fuse(state: MapState, obs: Observation, stamp: float, params: Params) -> Map
     return new
 
 
-@kernel(cache=True, nogil=True)
+@kernel(cache=True, nogil=True, error_model="numpy")     # divisions as numpy's (a zero variance: inf, not an error)
 def _fuse_cells(e_m, v_m0, over_m, surf_m, count_m, seen_m, has_o, e_o, v_o, clear_o, surf_o, below, through,
                 stamp, q, gate, e_n, v_n, over_n, surf_n, count_n, seen_n):  # pragma: no cover - numba
     """:func:`_fuse_numpy` cell by cell (flat arrays; the surface fields as rows of (6, cells) arrays)."""

@@ -743,3 +743,17 @@ def test_the_fast_mode_layers_give_the_reference_bytes():
                .tobytes() for n in fast)
     with pytest.raises(ValueError, match="implementation"):
         mode_layers(base, robot, spec, "exact")
+
+
+def test_the_fast_mode_layers_divide_as_numpy_does():
+    # A clearance margin below float32's smallest number is 0 in float32: the margin term divides by zero.
+    # numpy gives inf / NaN there; the numba pass must too (it raised ZeroDivisionError: a 500 found by the
+    # service's fuzzing), with the same bytes.
+    from sre.layers import mode_layers
+
+    base = _random_base(np.random.default_rng(2), (37, 53))
+    spec = GridSpec.from_mapping({"size": [5.3, 3.7], "resolution": 0.1, "yaw_bins": 4, "clearance_margin": 5e-324})
+    fast = mode_layers(base, default_robot(), spec, "fast")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ref = mode_layers(base, default_robot(), spec, "reference")
+    assert all(fast[n].tobytes() == ref[n].tobytes() for n in fast)

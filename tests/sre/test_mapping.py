@@ -293,9 +293,13 @@ def test_the_fast_fuse_gives_the_reference_bytes():
         o = Observation(known=known, elevation=elevation, variance=variance,
                         clearance=np.where(known, pick(np.inf, 0.6, np.nan), np.nan), surface=surface,
                         below=rng.random(shape) < 0.2, through=rng.random(shape) < 0.2)
+        if trial == 0:      # a zero prior variance (a hand-made state): the Kalman weights divide by it, as numpy's
+            s.elevation[0, :8], s.variance[0, :8], s.last_seen[0, :8] = 0.1, 0.0, 6.0
+            known[0, :8], elevation[0, :8], variance[0, :8], o.below[0, :8] = True, 0.1, 1e-4, False
         p = replace(P, height_process_noise=[0.0, 1e-5][trial % 2])
         fast = fuse(s, o, 6.0, p).arrays()
-        ref = fuse(s, o, 6.0, replace(p, implementation="reference")).arrays()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ref = fuse(s, o, 6.0, replace(p, implementation="reference")).arrays()
         assert fast.keys() == ref.keys()
         for name in fast:
             assert fast[name].dtype == ref[name].dtype and fast[name].tobytes() == ref[name].tobytes(), name
