@@ -161,18 +161,25 @@ def _rays_cells_py(origin, points, ox, oy, r, rows, cols, below_z, end_margin,
                 break
 
 
-def _rays_blocks_py(origin, points, ox, oy, r, rows, cols, below_z, end_margin,
-                    below):  # pragma: no cover - compiled by numba
-    """The fast path: blocks without a surface above the ray are jumped (module docstring)."""
-    n_bi = (rows + BLOCK - 1) >> _SHIFT
+def _block_tops_py(below_z, rows, cols):  # pragma: no cover - compiled by numba
+    """The highest ``below_z`` of each :data:`BLOCK` x :data:`BLOCK` block (-inf: none; NaN cells ignored),
+    flat by block row, as :func:`_rays_blocks_py` reads them."""
     n_bj = (cols + BLOCK - 1) >> _SHIFT
-    top = np.full(n_bi * n_bj, -np.inf)
+    top = np.full(((rows + BLOCK - 1) >> _SHIFT) * n_bj, -np.inf)
     for i in range(rows):
         for j in range(cols):
             b = (i >> _SHIFT) * n_bj + (j >> _SHIFT)
             v = below_z[i * cols + j]
             if v > top[b]:
                 top[b] = v
+    return top
+
+
+def _rays_blocks_py(origin, points, ox, oy, r, rows, cols, below_z, end_margin, below,
+                    top):  # pragma: no cover - compiled by numba
+    """The fast path: blocks without a surface above the ray (``top``: :func:`_block_tops_py`) are jumped
+    (module docstring)."""
+    n_bj = (cols + BLOCK - 1) >> _SHIFT
     x0, y0, z0 = origin[0], origin[1], origin[2]
     for k in range(points.shape[0]):
         ok, dz, t0, t1, i, j, si, sj, ax, bx, ay, by = _ray(points[k, 0], points[k, 1], points[k, 2], x0, y0, z0,
@@ -234,6 +241,7 @@ def _rays_blocks_py(origin, points, ox, oy, r, rows, cols, below_z, end_margin,
 
 _KERNELS = {"fast": kernel(cache=True, nogil=True, error_model="numpy")(_rays_blocks_py),
             "reference": kernel(cache=True, nogil=True, error_model="numpy")(_rays_cells_py)}
+_block_tops = kernel(cache=True, nogil=True)(_block_tops_py)
 
 
 class RayWork:
@@ -258,6 +266,8 @@ class RayWork:
         self._args = (float(grid_origin[0]), float(grid_origin[1]), float(resolution), rows, cols,
                       np.ascontiguousarray(below_z, dtype=np.float64), float(end_margin))
         self._origin = np.ascontiguousarray(origin, dtype=np.float64)
+        # the blocks' tops once for every chunk (the fast walk's last argument)
+        self._extra = (_block_tops(self._args[5], rows, cols),) if implementation == "fast" else ()
         n = self._points.shape[0]
         self._cut = np.linspace(0, n, max(1, -(-n // RAYS_PER_CHUNK)) + 1).astype(np.int64)
         self._next = itertools.count()    # next() is atomic under the GIL: each chunk goes to one thread
@@ -272,7 +282,7 @@ class RayWork:
             if k + 1 >= cut.shape[0]:
                 break
             if cut[k + 1] > cut[k]:
-                self._run(self._origin, pts[cut[k]:cut[k + 1]], *self._args, flags)
+                self._run(self._origin, pts[cut[k]:cut[k + 1]], *self._args, flags, *self._extra)
         self._flags.append(flags)
 
     def result(self) -> NDArray[np.bool_]:
