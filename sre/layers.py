@@ -116,8 +116,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
-from functools import lru_cache
-from typing import Any, Mapping
+from functools import lru_cache, partial
+from typing import Any, Callable, Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -1062,11 +1062,7 @@ class StagedLayers:
     def sample_centroid_mesh(self, c_vertices: NDArray[np.float64], c_faces: NDArray[np.int64]) -> Any:
         """The centroid mesh's (C, 3) / (G, 3) samples in the cells (within the support band), or
         None without a face: the part of :meth:`finish` that needs no roughness value."""
-        if not c_faces.shape[0]:
-            return None
-        spec = self.spec
-        return _sample_cells(c_vertices, c_faces, spec.sample_spacing_m, self.grid["origin"], spec.resolution,
-                             spec.shape, z0=self.z0, band=spec.support_band_m, with_xy=False)
+        return _sample_centroid_mesh(self.spec, self.grid["origin"], self.z0, c_vertices, c_faces)
 
     def finish(self, c_vertices: NDArray[np.float64], c_faces: NDArray[np.int64], rough: NDArray[np.float64],
                rough_paper: NDArray[np.float64], samples: Any = _NOT_SAMPLED, modes: bool = True,
@@ -1323,9 +1319,24 @@ def _weighted_cell_mean(ncell: int) -> Any:
     return wmean
 
 
+def _sample_centroid_mesh(spec: GridSpec, origin: Any, z0: NDArray[np.float64], c_vertices: NDArray[np.float64],
+                          c_faces: NDArray[np.int64]) -> Any:
+    """:meth:`StagedLayers.sample_centroid_mesh` of the grid ``spec`` at ``origin`` with the support band ``z0``."""
+    if not c_faces.shape[0]:
+        return None
+    return _sample_cells(c_vertices, c_faces, spec.sample_spacing_m, origin, spec.resolution, spec.shape, z0=z0,
+                         band=spec.support_band_m, with_xy=False)
+
+
 def prepare_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy: tuple[float, float],
-                   frame: str = "world") -> StagedLayers:
-    """Every layer input but the centroid mesh: ``surface`` as :func:`compute_layers` reads it, or a ``_Surface``."""
+                   frame: str = "world", on_support: Callable[[Callable[..., Any]], None] | None = None
+                   ) -> StagedLayers:
+    """Every layer input but the centroid mesh: ``surface`` as :func:`compute_layers` reads it, or a ``_Surface``.
+
+    ``on_support``: called as soon as the support layer is known (before the content, clearance and step
+    layers) with a function of ``(c_vertices, c_faces)`` that is :meth:`StagedLayers.sample_centroid_mesh`,
+    so that another thread can sample the centroid mesh while this one stages the rest.
+    """
     spec = GridSpec.from_mapping(spec)
     robot = RobotProfile.from_any(robot)
     grid = grid_metadata(spec, center_xy, frame)
@@ -1343,6 +1354,8 @@ def prepare_layers(surface: Any, robot: RobotProfile, spec: GridSpec, center_xy:
     sup = support_layer(smp, s.slope, s.normal, ncell, band)
     z0, known, elevation, slope_max, relief = sup.z0, sup.known, sup.elevation, sup.slope_max, sup.relief
     slope = sup.slope
+    if on_support is not None:
+        on_support(partial(_sample_centroid_mesh, spec, origin, z0))
 
     # Content: every face sample and cloud point. Overhead above z0 + gap; terrain up to it,
     # when it is not the support layer itself (above z0 + band, or a non-support face).

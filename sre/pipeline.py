@@ -146,6 +146,10 @@ class _Once:
     def __init__(self, fn: Any) -> None:
         self._fn, self._lock, self._done, self._value = fn, threading.Lock(), False, None
 
+    @property
+    def done(self) -> bool:
+        return self._done
+
     def __call__(self) -> Any:
         with self._lock:
             if not self._done:
@@ -255,16 +259,18 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
             why = "no finite point" if counts["finite"] == 0 else f"no point within [{p.r_min}, {p.r_max}] m"
             raise EmptyCloudError(f"`points` has {why} of {counts['raw']} rows", field="points")
         origin = T_ws[:3, 3].copy()
-    with clock.stage("voxel"):
-        vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode, p.implementation)
+
+    def sensor_model() -> SensorModel:
+        # The sensor model (named, or estimated from the returns): beside the voxel filter.
+        with clock.stage("transform"):
+            return resolve_sensor(named, pts_s)
 
     def sensor_and_rule() -> tuple[SensorModel, Any]:
-        # The sensor model (named, or estimated from the returns) and the mesh's edge rule with the
-        # table of the voxel points: beside the triangulation, which needs neither.
+        # The mesh's edge rule with the table of the voxel points: beside the triangulation, which needs neither.
+        model = models.result()
+        if p.mesh_rule != "range":
+            return model, None
         with clock.stage("transform"):
-            model = resolve_sensor(named, pts_s)
-            if p.mesh_rule != "range":
-                return model, None
             return model, edge_rule_for(model, p, T_wb, T_ws).prepare(vox.points, origin)
 
     def plane_stage() -> tuple[FieldOfView, VirtualPlane]:
@@ -288,17 +294,22 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
     # most numpy / scipy work release the GIL), and the layers that need no roughness are
     # rasterised while the centroid mesh is still being built. The worker takes the sensor
-    # model, the plane, the centroid mesh, then the modes' ellipse searches (each a _Once): the
-    # calling thread runs the searches itself while it would otherwise wait for the centroid
-    # mesh (a large sweep), then the report's surface part (points, mesh, slope), and leaves
-    # them to the worker when the centroid mesh is done first; the worker then samples the
-    # centroid mesh in the layer cells while the calling thread takes its roughness.
+    # model (beside the voxel filter), the plane, the centroid mesh, then the modes' ellipse
+    # searches (each a _Once): the calling thread runs the searches itself while it would
+    # otherwise wait for the centroid mesh (a small sweep), then the report's surface part
+    # (points, mesh, slope), and leaves them to the worker when the centroid mesh is done first.
+    # The worker then samples the centroid mesh in the layer cells as soon as the calling thread
+    # has staged the support layer (a large sweep: while it stages the rest), and the calling
+    # thread takes the roughness, then the report's surface part while the sampling goes on.
     # With threads >= 3 each mesh also triangulates two halves at once (the spare threads).
     # threads 1 and 2 give identical results; >= 3 the same up to which of two equally valid
     # diagonals is taken at exact ties. Each stage's time is its own wall time (the modes' summed).
     staged = None
     with (ThreadPoolExecutor(max_workers=p.threads - 1, thread_name_prefix="sre") if p.threads > 1
           else _InlineExecutor()) as pool:
+        models = pool.submit(sensor_model)
+        with clock.stage("voxel"):
+            vox = voxel_filter(pts_w, p.voxel_size, p.voxel_mode, p.implementation)
         sensing = pool.submit(sensor_and_rule)
         planes = pool.submit(plane_stage)
         with clock.stage("mesh"):
@@ -314,18 +325,35 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         searches = [_Once(lambda m=m: mode_stage(m)) for m in rob.modes]
         for search in searches:
             pool.submit(search)
-        c_rule()
-        with clock.stage("slope"):
-            normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, p.normal_scale,
-                                    geo.edges)
-            slope = slope_deg(normal)
-        if spec is not None:
-            with clock.stage("layers"):
-                from .layers import prepare_layers
+        samplers: Future = Future()         # the layers' centroid-mesh sampler, once the support layer is known
 
-                support = SimpleNamespace(mesh=mesh, face_normal=normal, face_slope_deg=slope, face_area_m2=area,
-                                          cloud_world=vox.points)
-                staged = prepare_layers(support, rob, spec, (float(T_wb[0, 3]), float(T_wb[1, 3])))
+        def sample_centroid_mesh() -> Any:
+            sampler, c = samplers.result(), c_meshes.result()
+            with clock.stage("layers"):
+                return sampler(c.vertices, c.faces)
+
+        # The worker samples the centroid mesh in the layer cells when it is done with it, as soon as the
+        # calling thread has staged the support layer (unless the calling thread gets there first).
+        c_samples = _Once(sample_centroid_mesh)
+        if spec is not None and p.threads > 1:
+            pool.submit(c_samples)
+        try:
+            c_rule()
+            with clock.stage("slope"):
+                normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, p.normal_scale,
+                                        geo.edges)
+                slope = slope_deg(normal)
+            if spec is not None:
+                with clock.stage("layers"):
+                    from .layers import prepare_layers
+
+                    support = SimpleNamespace(mesh=mesh, face_normal=normal, face_slope_deg=slope, face_area_m2=area,
+                                              cloud_world=vox.points)
+                    staged = prepare_layers(support, rob, spec, (float(T_wb[0, 3]), float(T_wb[1, 3])),
+                                            on_support=samplers.set_result)
+        finally:
+            if not samplers.done():     # an error on the way: the worker must not wait for a sampler
+                samplers.set_exception(RuntimeError("the layers were not staged"))
 
         def surface_stage() -> dict[str, Any]:
             with clock.stage("report"):
@@ -338,16 +366,10 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
                 break
             step()
         c_mesh = c_meshes.result()
-
-        def sample_centroid_mesh() -> Any:
-            with clock.stage("layers"):
-                return staged.sample_centroid_mesh(c_mesh.vertices, c_mesh.faces)
-
-        c_samples = _Once(sample_centroid_mesh)   # on the worker beside the roughness, unless it is still busy
-        if staged is not None:
-            pool.submit(c_samples)
         with clock.stage("roughness"):
             rough, rough_paper = face_roughness(normal, c_mesh.faces, p.implementation)
+        if staged is not None and not c_samples.done:
+            surface()                       # while the worker samples the centroid mesh
         fov, plane = planes.result()
         result = Analysis(
             params=p, robot=rob, base_pose=T_wb, sensor_to_base=T_bs, sensor_pose=T_ws, heading=T_wh,

@@ -16,7 +16,7 @@ from .plane import FREE, OCCUPIED, UNKNOWN
 if TYPE_CHECKING:  # pragma: no cover
     from .pipeline import Analysis
 
-__all__ = ["build_report", "surface_report", "weighted_median"]
+__all__ = ["build_report", "surface_report", "weighted_median", "weighted_median_sorted"]
 
 
 def _f(x: Any) -> float | None:
@@ -31,10 +31,15 @@ def _stats(values: NDArray[np.float64], keys: tuple[str, ...] = ("mean", "std", 
     return {k: _f(fn[k](values)) for k in keys}
 
 
-def weighted_median(values: NDArray[np.float64], weights: NDArray[np.float64]) -> float:
-    """The weighted median (the value below which half the total weight lies).
+#: Inputs up to this length take the sorted reference (:func:`weighted_median_sorted`) in :func:`weighted_median`.
+SORT_BELOW = 2048
 
-    >>> weighted_median(np.array([0.0, 10.0, 20.0]), np.array([1.0, 1.0, 5.0]))
+
+def weighted_median_sorted(values: NDArray[np.float64], weights: NDArray[np.float64]) -> float:
+    """The weighted median by a full sort: the first sorted value at which the cumulative weight reaches half
+    the total (the reference of :func:`weighted_median`).
+
+    >>> weighted_median_sorted(np.array([0.0, 10.0, 20.0]), np.array([1.0, 1.0, 5.0]))
     20.0
     """
     if len(values) == 0:
@@ -42,6 +47,47 @@ def weighted_median(values: NDArray[np.float64], weights: NDArray[np.float64]) -
     order = np.argsort(values)
     cum = np.cumsum(weights[order])
     return float(values[order][np.searchsorted(cum, 0.5 * cum[-1])])
+
+
+def weighted_median(values: NDArray[np.float64], weights: NDArray[np.float64]) -> float:
+    """The weighted median (the value below which half the total weight lies), in O(n).
+
+    The same value as :func:`weighted_median_sorted` (the first sorted value whose cumulative weight
+    reaches half the total) up to floating-point summation order: the values are binned by a monotone
+    map into n / 16 bins of equal width, the bins' weights summed, and only the bin where the
+    cumulative weight reaches half is sorted. A full sort of the 260k sweep's 443k face slopes took
+    about 30 ms. Short, non-finite or negatively weighted inputs take the sort.
+
+    >>> weighted_median(np.array([0.0, 10.0, 20.0]), np.array([1.0, 1.0, 5.0]))
+    20.0
+    """
+    v = np.asarray(values, dtype=np.float64)
+    w = np.asarray(weights, dtype=np.float64)
+    if len(v) <= SORT_BELOW:
+        return weighted_median_sorted(v, w)
+    lo, hi = float(v.min()), float(v.max())
+    if not (np.isfinite(lo) and np.isfinite(hi)) or float(w.min()) < 0.0 or not np.isfinite(w.sum()):
+        return weighted_median_sorted(v, w)
+    if hi == lo:
+        return lo
+    n_bins = len(v) // 16
+    scale = n_bins / (hi - lo)
+    if not np.isfinite(scale):          # a range too narrow (subnormal) to divide by
+        return weighted_median_sorted(v, w)
+    # floor((v - lo) * scale) is non-decreasing in v, so a lower bin holds only smaller or equal values
+    x = v - lo
+    x *= scale
+    b = x.astype(np.int64)
+    np.minimum(b, n_bins - 1, out=b)
+    cum = np.cumsum(np.bincount(b, weights=w, minlength=n_bins))
+    half = 0.5 * cum[-1]
+    k = int(np.searchsorted(cum, half))
+    below = float(cum[k - 1]) if k > 0 else 0.0
+    in_bin = b == k
+    sel, sw = v[in_bin], w[in_bin]
+    order = np.argsort(sel)
+    j = int(np.searchsorted(below + np.cumsum(sw[order]), half))
+    return float(sel[order][min(j, len(sel) - 1)])
 
 
 def surface_report(a: Any) -> dict[str, Any]:

@@ -99,7 +99,7 @@ def _git(root: Path) -> dict[str, Any]:
             r = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10)
         except (OSError, subprocess.TimeoutExpired):
             return None
-        return r.stdout.strip() if r.returncode == 0 else None
+        return r.stdout.rstrip() if r.returncode == 0 else None
 
     status = run("status", "--porcelain", "--", "sre")
     return {"head": run("rev-parse", "--short", "HEAD"),

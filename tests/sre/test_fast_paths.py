@@ -274,3 +274,80 @@ def test_qhull_fallback_gives_the_same_triangulation(monkeypatch):
     normal = dl.delaunay_2d(p)
     monkeypatch.setattr(dl, "_triangulate_incremental", lambda pts: (np.empty((0, 3), dtype=np.int64), -1))
     assert _canon(dl.delaunay_2d(p)) == _canon(normal)
+
+
+def _weighted_median_cases():
+    rng = np.random.default_rng(13)
+    for t in range(400):
+        n = int(rng.integers(2049, 30000))      # above SORT_BELOW: the binned path
+        kind = t % 6
+        if kind == 0:
+            v = rng.uniform(0, 180, n)
+        elif kind == 1:
+            v = rng.integers(0, 5, n).astype(float)          # ties across bins
+        elif kind == 2:
+            v = np.round(rng.normal(10, 3, n), 1)
+        elif kind == 3:
+            v = rng.exponential(1, n) ** 3                   # most values in the first bins
+        elif kind == 4:
+            v = np.full(n, 7.5)
+            v[: n // 3] = rng.uniform(0, 1e-300, n // 3)     # a range of 7.5 with a subnormal cluster
+        else:
+            v = -rng.uniform(0, 90, n)                       # negative values
+        w = rng.uniform(0, 1, n) if t % 3 else rng.integers(0, 3, n).astype(float)
+        if t % 7 == 0:
+            w[:] = 0.0                                       # no weight at all: the smallest value
+        yield v, w
+
+
+def test_weighted_median_equals_the_sorted_reference():
+    from sre.report import SORT_BELOW, weighted_median, weighted_median_sorted
+
+    for v, w in _weighted_median_cases():
+        assert len(v) > SORT_BELOW
+        assert weighted_median(v, w) == weighted_median_sorted(v, w)
+    # Hand-computed: 0 .. 9999 with equal weights, half the weight is reached at 4999; one heavy last value.
+    v = np.arange(10000.0)
+    assert weighted_median(v, np.ones(10000)) == 4999.0
+    assert weighted_median(v[::-1].copy(), np.ones(10000)) == 4999.0
+    w = np.ones(10000)
+    w[-1] = 10001.0
+    assert weighted_median(v, w) == 9999.0
+    assert weighted_median(np.full(5000, 3.0), np.ones(5000)) == 3.0
+    # The sort takes what bins cannot: a NaN, an infinite value, a negative weight; and short inputs.
+    for bad_v, bad_w in ((np.r_[v, np.nan], np.r_[np.ones(10000), 1.0]), (np.r_[v, np.inf], np.ones(10001)),
+                         (v, np.r_[-np.ones(1), np.ones(9999)])):
+        assert weighted_median(bad_v, bad_w) == weighted_median_sorted(bad_v, bad_w)
+    assert weighted_median(np.array([0.0, 10.0, 20.0]), np.array([1.0, 1.0, 5.0])) == 20.0
+    assert np.isnan(weighted_median(np.array([]), np.array([])))
+
+
+@pytest.mark.parametrize("stage", ["smooth_normals", "prepare_layers"])
+def test_an_error_before_the_layers_are_staged_does_not_hang_the_worker(stage, monkeypatch):
+    # The worker waits for the support layer to sample the centroid mesh: an error on the calling
+    # thread before it is staged must reach the caller, not leave the worker waiting for ever.
+    import threading
+
+    import sre.layers
+    import sre.pipeline
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(sre.pipeline if stage == "smooth_normals" else sre.layers, stage, boom)
+    scan = scenes.doorway().scan(scenes.SpinningLidar(noise_m=0.01), sensor_to_base=scenes.pose_matrix((0, 0, 1.7)),
+                                 with_seen_area=False)
+    caught = []
+
+    def run():
+        try:
+            sre.analyze(scan.points, sensor_to_base=scan.sensor_to_base, params={"threads": 2},
+                        grid={"size": [6, 6], "resolution": 0.2, "yaw_bins": 8})
+        except RuntimeError as exc:
+            caught.append(str(exc))
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    t.join(timeout=60)
+    assert not t.is_alive(), "analyze did not return"
+    assert caught == ["boom"]
