@@ -37,13 +37,23 @@ from typing import Any, Iterator
 
 import numpy as np
 
-__all__ = ["DEFAULT_PAD_BYTES", "SCRATCH_KEEP", "SCRATCH_MAX_BYTES", "retain_freed_memory", "release_freed_memory",
+__all__ = ["DEFAULT_PAD_BYTES", "MMAP_THRESHOLD_BYTES", "SCRATCH_KEEP", "SCRATCH_MAX_BYTES", "retain_freed_memory", "release_freed_memory",
            "scratch"]
 
 DEFAULT_PAD_BYTES = 64 * 2**20
 """Freed memory kept per heap [bytes]: more than one 30k-point analysis churns through."""
 
+MMAP_THRESHOLD_BYTES = 32 * 2**20
+"""Blocks of this size or more [bytes] are mapped on their own (and unmapped when freed) under
+:func:`retain_freed_memory`; smaller ones come from the heap and its pad. glibc's own, dynamic
+threshold starts at 128 KiB and rises to the size of each large block freed, up to this value; but
+setting ``M_TOP_PAD`` turns the dynamic threshold off and freezes it wherever the process's history
+had left it (128 KiB in a fresh interpreter). Frozen low, every array above it was mapped and
+zero-filled afresh: measured 2026-12-25, the 260k sweep (443k faces, arrays of 3-11 MB) faulted in
+47k pages per analysis without trims (58k with the workers' trims), and 6 (11k) with this threshold."""
+
 _M_TOP_PAD = -2     # glibc malloc.h
+_M_MMAP_THRESHOLD = -3
 _libc: Any = None
 
 
@@ -62,14 +72,17 @@ def _glibc() -> Any:
 
 
 def retain_freed_memory(pad_bytes: int = DEFAULT_PAD_BYTES) -> bool:
-    """Keep up to `pad_bytes` [bytes] of freed memory per heap instead of returning it at once.
+    """Keep up to `pad_bytes` [bytes] of freed memory per heap instead of returning it at once, and take
+    blocks below :data:`MMAP_THRESHOLD_BYTES` from the heap (a fixed threshold: the pad turns glibc's
+    dynamic one off).
 
-    Returns True where the C library took the setting (glibc), False elsewhere (nothing changes).
+    Returns True where the C library took the settings (glibc), False elsewhere (nothing changes).
     """
     if not 0 <= pad_bytes < 2**31:
         raise ValueError(f"`pad_bytes` must be in [0, 2**31), got {pad_bytes}")
     lib = _glibc()
-    return bool(lib is not None and lib.mallopt(_M_TOP_PAD, int(pad_bytes)) == 1)
+    return bool(lib is not None and lib.mallopt(_M_TOP_PAD, int(pad_bytes)) == 1
+                and lib.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1)
 
 
 #: Buffers :func:`scratch` keeps between calls (one per mesh of an analysis).

@@ -30,25 +30,26 @@ import json, resource, sys
 import numpy as np
 from sre.allocator import release_freed_memory, retain_freed_memory
 
-def faults_per_cycle(pad, trim, cycles=6):
+def faults_per_cycle(pad, trim, kib, arrays, cycles=6):
     retain_freed_memory(pad)
     counts = []
     for _ in range(cycles + 1):
         if trim:
             release_freed_memory(0)
         f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-        arrays = [np.ones({KIB} * 1024 // 8) for _ in range({ARRAYS})]     # every page written
-        del arrays
+        held = [np.ones(kib * 1024 // 8) for _ in range(arrays)]     # every page written
+        del held
         counts.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
     return float(np.median(counts[1:]))
 
-print(json.dumps(faults_per_cycle(int(sys.argv[1]), sys.argv[2] == "trim")))
+print(json.dumps(faults_per_cycle(int(sys.argv[1]), sys.argv[2] == "trim", int(sys.argv[3]), int(sys.argv[4]))))
 """
 
 
-def _faults(pad: int, trim: bool) -> float:
-    out = subprocess.run([sys.executable, "-c", _CYCLES, str(pad), "trim" if trim else "keep"], capture_output=True,
-                         text=True, timeout=60, check=True, cwd=Path(__file__).resolve().parents[2])
+def _faults(pad: int, trim: bool, kib: int = KIB, arrays: int = ARRAYS) -> float:
+    out = subprocess.run([sys.executable, "-c", _CYCLES, str(pad), "trim" if trim else "keep", str(kib), str(arrays)],
+                         capture_output=True, text=True, timeout=60, check=True,
+                         cwd=Path(__file__).resolve().parents[2])
     return json.loads(out.stdout)
 
 
@@ -58,6 +59,20 @@ def test_a_kept_pad_is_reused_without_page_faults_and_none_is_not():
     assert _faults(0, trim=False) > 0.4 * touched_pages               # returned at each free, touched afresh
     assert _faults(DEFAULT_PAD_BYTES, trim=False) < 0.05 * touched_pages
     assert _faults(DEFAULT_PAD_BYTES, trim=True) > 0.4 * touched_pages  # a trim to nothing returns it all
+
+
+@glibc
+@pytest.mark.parametrize("kib", [1024, 8 * 1024])
+def test_arrays_above_glibcs_initial_mmap_threshold_are_reused_too(kib):
+    # 1 and 8 MiB arrays (a large sweep's stages): above the 128 KiB that the pad would freeze glibc's
+    # mmap threshold at in a fresh interpreter, below MMAP_THRESHOLD_BYTES. Frozen at 128 KiB, each
+    # was mapped afresh: every page faulted in again at every cycle.
+    from sre.allocator import MMAP_THRESHOLD_BYTES
+
+    arrays = min(8, DEFAULT_PAD_BYTES // 2 // (kib * 1024))          # half the pad in all
+    assert kib * 1024 * arrays < DEFAULT_PAD_BYTES and kib * 1024 < MMAP_THRESHOLD_BYTES
+    touched_pages = arrays * kib // 4
+    assert _faults(DEFAULT_PAD_BYTES, trim=False, kib=kib, arrays=arrays) < 0.05 * touched_pages
 
 
 def test_the_pad_must_fit_the_c_int_mallopt_takes():
