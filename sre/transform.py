@@ -111,10 +111,18 @@ def pose_to_matrix(pose: Any, field: str = "pose") -> NDArray[np.float64]:
     if not np.all(np.isfinite(T)):
         raise InvalidPoseError(f"`{field}` must be finite", field=field)
     R = T[:3, :3]
-    if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-9) or not np.allclose(R @ R.T, np.eye(3), atol=1e-3) \
-            or np.linalg.det(R) < 0:
+    if not _close(T[3], _LAST_ROW, 1e-9) or not _close(R @ R.T, _EYE3, 1e-3) or np.linalg.det(R) < 0:
         raise InvalidPoseError(f"`{field}` is not a rigid transform (rotation + translation)", field=field)
     return T.copy()
+
+
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_EYE3 = np.eye(3)
+
+
+def _close(a: NDArray[np.float64], b: NDArray[np.float64], atol: float) -> bool:
+    """``np.allclose(a, b, atol=atol)`` for finite arrays (its default rtol 1e-5), without its 50 µs of overhead."""
+    return bool((np.abs(a - b) <= atol + 1e-5 * np.abs(b)).all())
 
 
 def transform_points(T: NDArray[np.float64], points: ArrayLike) -> NDArray[np.float64]:

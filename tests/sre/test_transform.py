@@ -47,6 +47,22 @@ def test_bad_poses(pose, match):
         pose_to_matrix(pose)
 
 
+@pytest.mark.parametrize("eps", [0.0, 4e-4, 6e-4, 1e-3, 1e-9, 2e-9])
+def test_rigid_check_accepts_what_allclose_accepts(eps):
+    # The rigid-transform test is np.allclose's (atol 1e-3 on R R^T, 1e-9 on the last row, rtol 1e-5),
+    # written without its overhead: the same verdict on either side of the tolerances.
+    R = rpy_to_matrix([0.1, -0.2, 0.3])
+    for T in (np.block([[R * (1 + eps), np.zeros((3, 1))], [np.zeros((1, 3)), np.ones((1, 1))]]),
+              np.vstack([np.hstack([R, np.ones((3, 1))]), [[0.0, 0.0, eps, 1.0]]])):
+        Rt = T[:3, :3]
+        expected = np.allclose(T[3], [0, 0, 0, 1], atol=1e-9) and np.allclose(Rt @ Rt.T, np.eye(3), atol=1e-3)
+        if expected:
+            np.testing.assert_array_equal(pose_to_matrix(T), T)
+        else:
+            with pytest.raises(InvalidPoseError, match="rigid"):
+                pose_to_matrix(T)
+
+
 def test_heading_frame_is_level_and_follows_direction():
     T_wb = pose_to_matrix({"position": [1, 0, 0.5], "rpy": [0.2, 0.3, 0.7]})
     assert yaw_of(T_wb) == pytest.approx(0.7)
