@@ -37,8 +37,8 @@ from typing import Any, Iterator
 
 import numpy as np
 
-__all__ = ["DEFAULT_PAD_BYTES", "MMAP_THRESHOLD_BYTES", "SCRATCH_KEEP", "SCRATCH_MAX_BYTES", "retain_freed_memory", "release_freed_memory",
-           "scratch"]
+__all__ = ["DEFAULT_PAD_BYTES", "MMAP_THRESHOLD_BYTES", "SCRATCH_KEEP", "SCRATCH_MAX_BYTES", "retain_freed_memory",
+           "release_freed_memory", "scratch"]
 
 DEFAULT_PAD_BYTES = 64 * 2**20
 """Freed memory kept per heap [bytes]: more than one 30k-point analysis churns through."""
@@ -50,7 +50,8 @@ threshold starts at 128 KiB and rises to the size of each large block freed, up 
 setting ``M_TOP_PAD`` turns the dynamic threshold off and freezes it wherever the process's history
 had left it (128 KiB in a fresh interpreter). Frozen low, every array above it was mapped and
 zero-filled afresh: measured 2026-12-25, the 260k sweep (443k faces, arrays of 3-11 MB) faulted in
-47k pages per analysis without trims (58k with the workers' trims), and 6 (11k) with this threshold."""
+28k pages per analysis without trims (34-37k with the workers' trims), and 10k (21k) with this
+threshold; what is left are its triangulations' working arrays, 57 MB each, above it."""
 
 _M_TOP_PAD = -2     # glibc malloc.h
 _M_MMAP_THRESHOLD = -3
