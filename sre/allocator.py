@@ -73,9 +73,9 @@ def _glibc() -> Any:
 
 
 def retain_freed_memory(pad_bytes: int = DEFAULT_PAD_BYTES) -> bool:
-    """Keep up to `pad_bytes` [bytes] of freed memory per heap instead of returning it at once, and take
-    blocks below :data:`MMAP_THRESHOLD_BYTES` from the heap (a fixed threshold: the pad turns glibc's
-    dynamic one off).
+    """Keep up to `pad_bytes` [bytes] of freed memory per heap instead of returning it at once, and (a pad
+    > 0) take blocks below :data:`MMAP_THRESHOLD_BYTES` from the heap: a fixed threshold, since the pad
+    turns glibc's dynamic one off. A pad of 0 keeps nothing and leaves the threshold where it is.
 
     Returns True where the C library took the settings (glibc), False elsewhere (nothing changes).
     """
@@ -83,7 +83,7 @@ def retain_freed_memory(pad_bytes: int = DEFAULT_PAD_BYTES) -> bool:
         raise ValueError(f"`pad_bytes` must be in [0, 2**31), got {pad_bytes}")
     lib = _glibc()
     return bool(lib is not None and lib.mallopt(_M_TOP_PAD, int(pad_bytes)) == 1
-                and lib.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1)
+                and (pad_bytes == 0 or lib.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES) == 1))
 
 
 #: Buffers :func:`scratch` keeps between calls (one per mesh of an analysis).
