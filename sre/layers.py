@@ -1415,14 +1415,20 @@ def _mode_layers_fast(m: Mode, base: Mapping[str, NDArray[np.float32]], known: N
 
 
 @kernel(cache=True, inline="always")
-def _clip01(x):
-    """``np.nan_to_num(np.clip(x, 0, 1), nan=1)`` of one float32 (numpy's clip: NaN stays, max then min)."""
+def _clip_unit(x):
+    """``np.clip(x, 0, 1)`` of one float32 (numpy's clip: NaN stays, max then min)."""
     if x != x:
-        return np.float32(1.0)
+        return x
     lo = np.float32(0.0)
     hi = np.float32(1.0)
     v = x if x > lo else lo
     return v if v < hi else hi
+
+
+@kernel(cache=True, inline="always")
+def _clip01(x):
+    """``np.nan_to_num(np.clip(x, 0, 1), nan=1)`` of one float32."""
+    return np.float32(1.0) if x != x else _clip_unit(x)
 
 
 # error_model "numpy": a division by zero gives inf or NaN, as numpy's (a clearance margin below float32's
@@ -1442,10 +1448,7 @@ def _admissible_and_raw(slope, rough, step, clear, known, limits, weights, weigh
         s, r, st, cl = slope[c], rough[c], step[c], clear[c]
         ok[c] = known[c] and s <= ms and r <= mr and st <= mst and cl >= h
         if weighted:
-            margin = (cl - h) / cm
-            if margin == margin:          # np.clip(margin, 0, 1), NaN kept
-                margin = margin if margin > np.float32(0.0) else np.float32(0.0)
-                margin = margin if margin < one else one
+            margin = _clip_unit((cl - h) / cm)
             raw[c] = (ws * _clip01(s / ms) + wr * _clip01(r / mr) + wst * _clip01(st / mst)
                       + wc * _clip01(one - margin)) / wtot
         else:
