@@ -294,13 +294,14 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     # centroids: with threads > 1 they run beside the mesh and the normal averaging (numba and
     # most numpy / scipy work release the GIL), and the layers that need no roughness are
     # rasterised while the centroid mesh is still being built. The worker takes the sensor
-    # model (beside the voxel filter), the plane, the centroid mesh, then the modes' ellipse
-    # searches (each a _Once): the calling thread runs the searches itself while it would
-    # otherwise wait for the centroid mesh (a small sweep), then the report's surface part
-    # (points, mesh, slope), and leaves them to the worker when the centroid mesh is done first.
-    # The worker then samples the centroid mesh in the layer cells as soon as the calling thread
-    # has staged the support layer (a large sweep: while it stages the rest), and the calling
-    # thread takes the roughness, then the report's surface part while the sampling goes on.
+    # model (beside the voxel filter), the plane, the centroid mesh, then samples the centroid
+    # mesh in the layer cells as soon as the calling thread has staged the support layer (a large
+    # sweep: while it stages the rest), then the modes' ellipse searches (each a _Once) that no one
+    # has run. The calling thread runs the searches itself while it would otherwise wait for the
+    # centroid mesh (a small sweep), then the report's surface part (points, mesh, slope); when the
+    # centroid mesh is done first, it takes the roughness, then the searches and the surface part
+    # while the worker samples (measured: the 16k sweep 0.95-0.98x paired, the worker had run the
+    # searches before the sampling that the last layer step waits for).
     # With threads >= 3 each mesh also triangulates two halves at once (the spare threads).
     # threads 1 and 2 give identical results; >= 3 the same up to which of two equally valid
     # diagonals is taken at exact ties. Each stage's time is its own wall time (the modes' summed).
@@ -322,9 +323,6 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         c_rule = _Once(lambda: None if edge_rule is None else edge_rule.for_centroids(mesh, origin).prepare(
             centroid, origin))
         c_meshes = pool.submit(centroid_mesh, centroid, c_rule)
-        searches = [_Once(lambda m=m: mode_stage(m)) for m in rob.modes]
-        for search in searches:
-            pool.submit(search)
         samplers: Future = Future()         # the layers' centroid-mesh sampler, once the support layer is known
 
         def sample_centroid_mesh() -> Any:
@@ -333,10 +331,14 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
                 return sampler(c.vertices, c.faces)
 
         # The worker samples the centroid mesh in the layer cells when it is done with it, as soon as the
-        # calling thread has staged the support layer (unless the calling thread gets there first).
+        # calling thread has staged the support layer (unless the calling thread gets there first), and
+        # only then takes the searches the calling thread has not run.
         c_samples = _Once(sample_centroid_mesh)
         if spec is not None and p.threads > 1:
             pool.submit(c_samples)
+        searches = [_Once(lambda m=m: mode_stage(m)) for m in rob.modes]
+        for search in searches:
+            pool.submit(search)
         try:
             c_rule()
             with clock.stage("slope"):
@@ -369,7 +371,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         with clock.stage("roughness"):
             rough, rough_paper = face_roughness(normal, c_mesh.faces, p.implementation)
         if staged is not None and not c_samples.done:
-            surface()                       # while the worker samples the centroid mesh
+            for step in (*searches, surface):
+                step()                      # while the worker samples the centroid mesh
         fov, plane = planes.result()
         result = Analysis(
             params=p, robot=rob, base_pose=T_wb, sensor_to_base=T_bs, sensor_pose=T_ws, heading=T_wh,

@@ -351,3 +351,54 @@ def test_an_error_before_the_layers_are_staged_does_not_hang_the_worker(stage, m
     t.join(timeout=60)
     assert not t.is_alive(), "analyze did not return"
     assert caught == ["boom"]
+
+
+def test_the_worker_samples_the_centroid_mesh_before_it_searches(monkeypatch):
+    # The last layer step waits for the worker's samples of the centroid mesh, not for the ellipse
+    # searches (the calling thread runs those while it waits): the worker must take the sampling
+    # first. A slow slope stage on the calling thread leaves the worker done with the centroid mesh
+    # and free to take either; the same layers as one thread.
+    import threading
+    import time
+
+    import sre.layers
+    import sre.pipeline
+
+    events: list[tuple[str, str]] = []
+    lock = threading.Lock()
+
+    def log(what: str) -> None:
+        with lock:
+            events.append((threading.current_thread().name, what))
+
+    place_mode, smooth_normals, prepare_layers = sre.pipeline.place_mode, sre.pipeline.smooth_normals, sre.layers.prepare_layers
+
+    def logged_place_mode(*args, **kwargs):
+        log("search")
+        return place_mode(*args, **kwargs)
+
+    def slow_smooth_normals(*args, **kwargs):
+        time.sleep(0.3)
+        return smooth_normals(*args, **kwargs)
+
+    def logged_prepare_layers(*args, on_support=None, **kwargs):
+        def hand_out(sampler):
+            def logged_sampler(*a, **k):
+                log("sample")
+                return sampler(*a, **k)
+            on_support(logged_sampler)
+        return prepare_layers(*args, on_support=hand_out if on_support is not None else None, **kwargs)
+
+    scan = scenes.doorway().scan(scenes.SpinningLidar(noise_m=0.01), sensor_to_base=scenes.pose_matrix((0, 0, 1.7)),
+                                 with_seen_area=False)
+    kw = dict(sensor_to_base=scan.sensor_to_base, grid={"size": [6, 6], "resolution": 0.2, "yaw_bins": 8})
+    one = sre.analyze(scan.points, params={"threads": 1}, **kw)
+    monkeypatch.setattr(sre.pipeline, "place_mode", logged_place_mode)
+    monkeypatch.setattr(sre.pipeline, "smooth_normals", slow_smooth_normals)
+    monkeypatch.setattr(sre.layers, "prepare_layers", logged_prepare_layers)
+    two = sre.analyze(scan.points, params={"threads": 2}, **kw)
+    on_worker = [what for name, what in events if name.startswith("sre_")]
+    assert sorted(what for _, what in events) == ["sample"] + ["search"] * len(two.modes)
+    assert on_worker[:1] == ["sample"], events     # the worker's first job after the centroid mesh
+    for k in one.layers:
+        np.testing.assert_array_equal(one.layers[k], two.layers[k], err_msg=k)
