@@ -363,7 +363,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
                                                       face_slope_deg=slope))
 
         surface = _Once(surface_stage)
-        for step in (*searches, surface):  # while the centroid mesh is still being built
+        while_waiting = (*searches, surface)   # the calling thread's work while it would wait for the worker
+        for step in while_waiting:             # for the centroid mesh
             if c_meshes.done():
                 break
             step()
@@ -371,8 +372,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         with clock.stage("roughness"):
             rough, rough_paper = face_roughness(normal, c_mesh.faces, p.implementation)
         if staged is not None and not c_samples.done:
-            for step in (*searches, surface):
-                step()                      # while the worker samples the centroid mesh
+            for step in while_waiting:         # for the centroid mesh's samples
+                step()
         fov, plane = planes.result()
         result = Analysis(
             params=p, robot=rob, base_pose=T_wb, sensor_to_base=T_bs, sensor_pose=T_ws, heading=T_wh,

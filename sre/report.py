@@ -56,7 +56,7 @@ def weighted_median(values: NDArray[np.float64], weights: NDArray[np.float64]) -
     reaches half the total) up to floating-point summation order: the values are binned by a monotone
     map into n / 16 bins of equal width, the bins' weights summed, and only the bin where the
     cumulative weight reaches half is sorted. A full sort of the 260k sweep's 443k face slopes took
-    about 30 ms. Short, non-finite or negatively weighted inputs take the sort.
+    21 ms, this 3.3 ms (BENCHMARKS.md). Short, non-finite or negatively weighted inputs take the sort.
 
     >>> weighted_median(np.array([0.0, 10.0, 20.0]), np.array([1.0, 1.0, 5.0]))
     20.0
