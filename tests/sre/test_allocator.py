@@ -32,6 +32,11 @@ from sre.allocator import release_freed_memory, retain_freed_memory
 
 def faults_per_cycle(pad, trim, kib, arrays, cycles=6):
     retain_freed_memory(pad)
+    # numpy's shape arrays first, from small chunks below the arrays: made while the arrays are held,
+    # some came from the heap's top between them and stayed in numpy's cache of freed shapes, holding
+    # the top above the freed arrays (pad 0 then returned nothing: 0 faults in 10 of 121 hash seeds)
+    warm = [np.ones(1) for _ in range(arrays)]
+    del warm
     counts = []
     for _ in range(cycles + 1):
         if trim:
