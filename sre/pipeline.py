@@ -319,7 +319,12 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
                                                   threads=p.threads - 1, edge_rule=lambda: sensing.result()[1])
             normal_raw, area, centroid = geo.normal, geo.area, geo.centroid
             model, edge_rule = sensing.result()
-        # The centroid mesh's rule (its centroids' steps and table): here, while its triangulation runs.
+        # The centroid mesh's rule (its centroids' steps and table), needed only once its triangulation is
+        # done: the calling thread prepares it after its own stages, while it waits for the centroid mesh
+        # (the worker, if it gets there first). Prepared here, before the slope, it held the GIL while the
+        # worker set out on the triangulation and sat on the calling thread's path to the layers (2026-12-25,
+        # alternated call by call: 30k 0.977 / 0.979x, 16k 0.990 / 0.945x, 260k 0.961x; a null comparison
+        # 0.996 / 1.006x).
         c_rule = _Once(lambda: None if edge_rule is None else edge_rule.for_centroids(mesh, origin).prepare(
             centroid, origin))
         c_meshes = pool.submit(centroid_mesh, centroid, c_rule)
@@ -340,7 +345,6 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
         for search in searches:
             pool.submit(search)
         try:
-            c_rule()
             with clock.stage("slope"):
                 normal = smooth_normals(centroid, normal_raw, area, p.normal_radius, p.implementation, p.normal_scale,
                                         geo.edges)
@@ -364,7 +368,7 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
 
         surface = _Once(surface_stage)
         while_waiting = (*searches, surface)   # the calling thread's work while it would wait for the worker
-        for step in while_waiting:             # for the centroid mesh
+        for step in (*while_waiting, c_rule):  # for the centroid mesh
             if c_meshes.done():
                 break
             step()
