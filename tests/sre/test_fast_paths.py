@@ -322,19 +322,23 @@ def test_weighted_median_equals_the_sorted_reference():
     assert np.isnan(weighted_median(np.array([]), np.array([])))
 
 
-@pytest.mark.parametrize("stage", ["smooth_normals", "prepare_layers"])
+@pytest.mark.parametrize("stage", ["smooth_normals", "prepare_layers", "for_centroids"])
 def test_an_error_before_the_layers_are_staged_does_not_hang_the_worker(stage, monkeypatch):
     # The worker waits for the support layer to sample the centroid mesh: an error on the calling
-    # thread before it is staged must reach the caller, not leave the worker waiting for ever.
+    # thread before it is staged must reach the caller, not leave the worker waiting for ever. The
+    # centroid mesh's rule is prepared by whichever thread needs it first (the worker's lift, or the
+    # calling thread once its stages are done): an error there reaches the caller too.
     import threading
 
     import sre.layers
+    import sre.mesh
     import sre.pipeline
 
     def boom(*args, **kwargs):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(sre.pipeline if stage == "smooth_normals" else sre.layers, stage, boom)
+    owner = {"smooth_normals": sre.pipeline, "prepare_layers": sre.layers, "for_centroids": sre.mesh.EdgeRule}[stage]
+    monkeypatch.setattr(owner, stage, boom)
     scan = scenes.doorway().scan(scenes.SpinningLidar(noise_m=0.01), sensor_to_base=scenes.pose_matrix((0, 0, 1.7)),
                                  with_seen_area=False)
     caught = []
