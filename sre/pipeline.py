@@ -301,7 +301,8 @@ def analyze(points: ArrayLike, *, pose: Any = None, sensor_to_base: Any = None, 
     # centroid mesh (a small sweep), then the report's surface part (points, mesh, slope); when the
     # centroid mesh is done first, it takes the roughness, then the searches and the surface part
     # while the worker samples (measured: the 16k sweep 0.95-0.98x paired, the worker had run the
-    # searches before the sampling that the last layer step waits for).
+    # searches before the sampling that the last layer step waits for). The centroid mesh's rule,
+    # which only its lift needs, is the calling thread's last job while it waits (see c_rule).
     # With threads >= 3 each mesh also triangulates two halves at once (the spare threads).
     # threads 1 and 2 give identical results; >= 3 the same up to which of two equally valid
     # diagonals is taken at exact ties. Each stage's time is its own wall time (the modes' summed).
