@@ -653,10 +653,11 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
 
     Pass 1 (``fill`` False) visits faces in index order, stores each face's subdivision key
     (0: one sample at its centroid; k >= 1: k*k sub-triangles) in ``keys`` and its number of
-    kept samples in ``kept``, and returns their total. Pass 2 (``fill`` True) visits the faces
-    in ``order`` and writes the kept samples. A sample is kept when it lies in the grid and, if
-    ``z0`` is not empty, within ``band`` of ``z0`` of its cell. ``area`` empty: computed from
-    the vertices.
+    kept samples in ``kept``, and returns their total; given output rows (``o_cell`` not empty)
+    it also writes the kept samples there, in that order, as far as the rows go. Pass 2 (``fill``
+    True) visits the faces in ``order`` and writes the kept samples. A sample is kept when it lies
+    in the grid and, if ``z0`` is not empty, within ``band`` of ``z0`` of its cell. ``area``
+    empty: computed from the vertices.
     """
     nf = faces.shape[0]
     x_lo, x_hi = ox - r, ox + (cols + 1) * r       # a face whose bounding box misses the grid by a
@@ -666,6 +667,8 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
     two_thirds = 2.0 / 3.0
     use_band = z0.shape[0] > 0
     want_xy = o_x.shape[0] > 0
+    rows_out = o_cell.shape[0]           # the samples are written while they fit (pass 1: as far as the rows go)
+    write = fill or rows_out > 0
     # A face whose box lies inside the grid by this margin keeps all its samples (each lies in the
     # face, up to rounding; without a band), so pass 1 need not place them one by one to count them.
     margin = 1e-6 * r
@@ -687,7 +690,8 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
                 keys[f] = 0
                 kept[f] = 0
                 continue
-            inside = (not use_band and min(min(bx0, bx1), bx2) >= in_x_lo and max(max(bx0, bx1), bx2) <= in_x_hi
+            inside = (not write and not use_band
+                      and min(min(bx0, bx1), bx2) >= in_x_lo and max(max(bx0, bx1), bx2) <= in_x_hi
                       and min(min(by0, by1), by2) >= in_y_lo and max(max(by0, by1), by2) <= in_y_hi)
         ax, ay, az = vertices[i0, 0], vertices[i0, 1], vertices[i0, 2]
         e0x, e0y, e0z = vertices[i1, 0] - ax, vertices[i1, 1] - ay, vertices[i1, 2] - az
@@ -724,7 +728,7 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
                 n = ku * (kt + 1)
             else:
                 n = _sample_sliver(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, ox, oy, r, rows,
-                                   cols, z0, band, use_band, fill, want_xy, total, f, o_cell, o_x, o_y, o_z, o_top,
+                                   cols, z0, band, use_band, write, want_xy, total, f, o_cell, o_x, o_y, o_z, o_top,
                                    o_face, o_w)
             if not fill:
                 kept[f] = n
@@ -773,7 +777,7 @@ def _sample_cells_py(vertices, faces, area, spacing, ox, oy, r, rows, cols, z0, 
             cell = int(iy * cols + jx)
             if use_band and not (abs(pz - z0[cell]) <= band):
                 continue
-            if fill:
+            if write and total + n < rows_out:
                 o_cell[total + n] = cell
                 o_z[total + n] = pz
                 o_face[total + n] = f
@@ -817,13 +821,13 @@ def _sliver_grid_py(ax, ay, az, e0x, e0y, e0z, e1x, e1y, e1z, spacing, kk):  # p
 
 
 def _sample_sliver_py(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, ox, oy, r, rows, cols, z0, band,
-                      use_band, fill, want_xy, total, f, o_cell, o_x, o_y, o_z, o_top, o_face,
+                      use_band, write, want_xy, total, f, o_cell, o_x, o_y, o_z, o_top, o_face,
                       o_w):  # pragma: no cover - compiled by numba
     """Samples of a sliver (:func:`_sliver_grid_py`): column a (u in [a, a + 1] / ku, at its middle) times the
     ``kt + 1`` rows ``t_b = b / kt`` (both ends included, so that the face's short edge and its apex, the
     returns of a ring, are sampled). Sample (a, b) carries the exact area of its cell, u in column a and t
     within half a step of t_b: ``2 * ar * integral of (1 - t) dt / ku``; top = the cell's highest corner.
-    Returns the number kept (and writes them from row ``total`` when ``fill``)."""
+    Returns the number kept (and writes them from row ``total`` when ``write``, as far as the rows go)."""
     n = 0
     half = 0.5 / kt
     for a in range(ku):
@@ -844,7 +848,7 @@ def _sample_sliver_py(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, o
             cell = int(iy * cols + jx)
             if use_band and not (abs(pz - z0[cell]) <= band):
                 continue
-            if fill:
+            if write and total + n < o_cell.shape[0]:
                 top = max(max((1.0 - t0) * ((1.0 - u0) * pz0 + u0 * qz0) + t0 * xz0,
                               (1.0 - t0) * ((1.0 - u1) * pz0 + u1 * qz0) + t0 * xz0),
                           max((1.0 - t1) * ((1.0 - u0) * pz0 + u0 * qz0) + t1 * xz0,
@@ -861,9 +865,39 @@ def _sample_sliver_py(ku, kt, px0, py0, pz0, qx0, qy0, qz0, xx0, xy0, xz0, ar, o
     return n
 
 
+def _copy_samples_py(order, kept, first, t_cell, t_x, t_y, t_z, t_top, t_face, t_w, o_cell, o_x, o_y, o_z, o_top,
+                     o_face, o_w):  # pragma: no cover - compiled by numba
+    """The samples pass 1 wrote face by face in index order (face f's from row ``first[f]``), copied in
+    the order of ``order`` (pass 2 without placing them again; ``o_x`` empty: no x, y, top)."""
+    want_xy = o_x.shape[0] > 0
+    pos = 0
+    for q in range(order.shape[0]):
+        f = order[q]
+        k = kept[f]
+        s = first[f]
+        for j in range(k):
+            o_cell[pos + j] = t_cell[s + j]
+            o_z[pos + j] = t_z[s + j]
+            o_face[pos + j] = t_face[s + j]
+            o_w[pos + j] = t_w[s + j]
+        if want_xy:
+            for j in range(k):
+                o_x[pos + j] = t_x[s + j]
+                o_y[pos + j] = t_y[s + j]
+                o_top[pos + j] = t_top[s + j]
+        pos += k
+
+
 _sliver_grid = kernel(cache=True, nogil=True)(_sliver_grid_py)
 _sample_sliver = kernel(cache=True, nogil=True)(_sample_sliver_py)
 _sampler = kernel(cache=True, nogil=True)(_sample_cells_py)
+_copy_samples = kernel(cache=True, nogil=True)(_copy_samples_py)
+
+
+def _sample_rows(n_faces: int) -> int:
+    """Rows for the samples that pass 1 writes (3 a face, plus 1024); a mesh that keeps more samples than
+    this has them placed again in pass 2 (the same samples)."""
+    return 3 * n_faces + 1024
 
 
 @dataclass(frozen=True, slots=True)
@@ -905,15 +939,29 @@ def _sample_cells(vertices: NDArray[np.float64], faces: NDArray[np.int64], spaci
     zz = np.empty(0) if z0 is None else np.ascontiguousarray(z0, dtype=np.float64)
     args = (v, f, a, float(spacing), float(origin[0]), float(origin[1]), float(r), int(rows), int(cols), zz,
             float(band))
-    keys = np.zeros(f.shape[0], dtype=np.uint16)
-    kept = np.zeros(f.shape[0], dtype=np.int32)                       # samples kept per face
+    nf = f.shape[0]
+    keys = np.zeros(nf, dtype=np.uint16)
+    kept = np.zeros(nf, dtype=np.int32)                       # samples kept per face
     e_i, e_f = np.empty(0, dtype=np.int64), np.empty(0)
-    n = _sampler(*args, e_i, keys, kept, False, e_i, e_f, e_f, e_f, e_f, e_i, e_f)
+    # With a band, pass 1 places every sample anyway: it also writes the kept ones, face by face in index
+    # order, while they fit, and pass 2 copies them in the faces' order instead of placing them again.
+    # Without a band, pass 1 counts the faces inside the grid without placing their samples, so pass 2
+    # places them (writing in pass 1 as well was slower there).
+    n_rows = _sample_rows(nf) if z0 is not None else 0
+    t_cell, t_face = np.empty(n_rows, dtype=np.int64), np.empty(n_rows, dtype=np.int64)
+    t_z, t_w = np.empty(n_rows), np.empty(n_rows)
+    t_x, t_y, t_top = (np.empty(n_rows), np.empty(n_rows), np.empty(n_rows)) if with_xy else (e_f, e_f, e_f)
+    n = _sampler(*args, e_i, keys, kept, False, t_cell, t_x, t_y, t_z, t_top, t_face, t_w)
     order = np.argsort(keys, kind="stable")
     cell, face = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     z, weight = np.empty(n), np.empty(n)
     x, y, top = (np.empty(n), np.empty(n), np.empty(n)) if with_xy else (e_f, e_f, e_f)
-    _sampler(*args, order, keys, kept, True, cell, x, y, z, top, face, weight)
+    if n <= n_rows:
+        first = np.zeros(nf, dtype=np.int64)
+        np.cumsum(kept[:-1], dtype=np.int64, out=first[1:])
+        _copy_samples(order, kept, first, t_cell, t_x, t_y, t_z, t_top, t_face, t_w, cell, x, y, z, top, face, weight)
+    else:
+        _sampler(*args, order, keys, kept, True, cell, x, y, z, top, face, weight)
     return _Samples(cell, x, y, z, top, face, weight)
 
 

@@ -601,8 +601,13 @@ def _reference_samples(vertices, faces, spacing, area=None, with_top=True):
 
 @pytest.mark.parametrize("spacing", [0.1, 0.025])
 @pytest.mark.parametrize("given_area", [True, False])
-def test_sample_cells_matches_the_numpy_reference_bit_for_bit(spacing, given_area):
+@pytest.mark.parametrize("pass_one_rows", ["enough", "too few"])
+def test_sample_cells_matches_the_numpy_reference_bit_for_bit(spacing, given_area, pass_one_rows, monkeypatch):
+    import sre.layers
     from sre.layers import _flat_cells, _sample_cells
+
+    if pass_one_rows == "too few":     # pass 1 writes the first 5 samples only: pass 2 places them all again
+        monkeypatch.setattr(sre.layers, "_sample_rows", lambda n_faces: 5)
 
     rng = np.random.default_rng(7)
     corners = rng.uniform(-1.5, 1.5, (400, 1, 3)) + rng.normal(0.0, 0.1, (400, 3, 3))   # small faces
