@@ -641,6 +641,28 @@ def test_sample_cells_matches_the_numpy_reference_bit_for_bit(spacing, given_are
     assert got.x.size == 0 and got.top.size == 0
 
 
+def test_band_samples_copied_from_pass_one_equal_those_placed_again(monkeypatch):
+    # With a band, pass 1 writes the samples it keeps and pass 2 copies them; when its rows run out,
+    # pass 2 places them again. Both give the same samples, x, y and top included (the pipeline's band
+    # sampling asks for no x, y, top, so the test above does not reach those columns of the copy).
+    import sre.layers
+    from sre.layers import _sample_cells
+
+    rng = np.random.default_rng(3)
+    v = (rng.uniform(-1.0, 1.0, (300, 1, 3)) + rng.normal(0.0, 0.1, (300, 3, 3))).reshape(-1, 3)
+    f = np.arange(v.shape[0]).reshape(-1, 3)
+    g = grid_metadata(GridSpec(size_x=2.0, size_y=1.6, resolution=0.1), (0.0, 0.0))
+    shape, origin = tuple(g["shape"]), g["origin"]
+    z0 = rng.uniform(-0.3, 0.3, shape[0] * shape[1])
+    copied = _sample_cells(v, f, 0.1, origin, 0.1, shape, z0=z0, band=0.2)
+    assert 5 < copied.cell.size <= sre.layers._sample_rows(len(f))     # the copy path was taken
+    monkeypatch.setattr(sre.layers, "_sample_rows", lambda n_faces: 5)
+    placed = _sample_cells(v, f, 0.1, origin, 0.1, shape, z0=z0, band=0.2)
+    assert copied.x.size == copied.cell.size
+    for name in ("cell", "x", "y", "z", "top", "face", "weight"):
+        assert getattr(copied, name).tobytes() == getattr(placed, name).tobytes(), name
+
+
 def test_sample_cells_of_an_empty_mesh():
     from sre.layers import _sample_cells
 
