@@ -25,6 +25,7 @@ from typing import Any
 from .bench_child import ALLOCATOR_NOTES, ALLOCATORS
 from .bench_cold import render as cold_render
 from .bench_map import render as map_render
+from .bench_probe import memory_probe
 from .bench_stats import (STAGES, TARGETS, fit_exponent, fmt_ms, format_table, local_exponents, stage_stats,
                           summarize)
 from .bench_workloads import (SCALING_TARGETS, Workload, data_dir, planner_workload, real_workloads, repo_root,
@@ -174,9 +175,11 @@ def _measure_workload(w: Workload, tmp: Path, opts: argparse.Namespace) -> dict[
     _log(f"{w.name}: {rec['n_points']} points (prepared in {time.perf_counter() - t0:.1f} s)")
     cloud = tmp / f"{w.name}-cloud.npy"
     for cores in opts.core_settings:
+        probe = memory_probe()
         r = run_child("ours", tmp, cores, opts.timeout_s, input=inp, runs=opts.runs, warmup=opts.warmup,
                       params=opts.params_json, cloud_out=cloud if cores == opts.core_settings[0] else None,
                       allocator=opts.allocator)
+        r["memory_probe_ns"] = [probe, memory_probe()]
         if "error" not in r:
             r["stats"] = stage_stats(r["runs"])
             rec.setdefault("n_voxel", r["n_voxel"])
@@ -201,8 +204,10 @@ def _measure_peer(w: Workload, cloud: Path, n_voxel: int, tmp: Path, opts: argpa
         return {"skipped": "--no-peer"}
     if opts.peer_max_points and n_voxel > opts.peer_max_points:
         return {"skipped": f"{n_voxel} voxel points > --peer-max-points {opts.peer_max_points}"}
+    probe = memory_probe()
     r = run_child("peer", tmp, opts.core_settings[0], opts.timeout_s, cloud=cloud, runs=opts.peer_runs,
                   alpha=opts.alpha)
+    r["memory_probe_ns"] = [probe, memory_probe()]
     if "times_ms" in r and "failed" not in r:
         r["stats"] = summarize(r["times_ms"])
         _log(f"{w.name}: peer alpha shape {fmt_ms(r['stats']['median'])} ms ({r['faces']} faces)")
@@ -330,7 +335,7 @@ def render(result: dict[str, Any]) -> str:
     hdr = ["workload", "points", "voxel", f"wall ms ({lab_main}) med [min..max]"]
     if other:
         hdr += [f"{lab_other} med", "1c/Nc"]
-    hdr += ["cpu/wall", "peak MB", "peer ms", "peer/ours", "targets"]
+    hdr += ["cpu/wall", "peak MB", "peer ms", "peer/ours", "mem ns ours|peer", "targets"]
     rows = []
     for w in result["workloads"]:
         if "error" in w:
@@ -361,7 +366,8 @@ def render(result: dict[str, Any]) -> str:
         if w.get("same_result_across_cores") is False:
             mark = (mark + "; " if mark else "") + "RESULT DIFFERS 1c vs Nc"
         cpu = r["stats"].get("cpu", {}).get("median")
-        row += [f"{cpu / s['median']:.2f}" if cpu else "-", f"{r['rss_delta_mb']:.0f}", ptxt, f"{pm / s['median']:.2f}x" if pm else "-", mark]
+        row += [f"{cpu / s['median']:.2f}" if cpu else "-", f"{r['rss_delta_mb']:.0f}", ptxt,
+                f"{pm / s['median']:.2f}x" if pm else "-", f"{_probe_txt(r)}|{_probe_txt(p)}", mark]
         rows.append(row)
     lines.append(format_table(hdr, rows, [False] + [True] * (len(hdr) - 2) + [False]))
     lines.append("")
@@ -445,6 +451,12 @@ def render(result: dict[str, Any]) -> str:
     lines.append("")
     lines.append(f"finished in {result['elapsed_s']:.0f} s; JSON: {result['json_path']}")
     return "\n".join(lines)
+
+
+def _probe_txt(child: dict[str, Any]) -> str:
+    """The memory probe just before a child and just after it, ns per hop (``bench_probe``): "31-33", or "-"."""
+    probe = child.get("memory_probe_ns") or []
+    return "-".join(f"{v:.0f}" for v in probe) if probe else "-"
 
 
 def _short_n(n: float) -> str:
