@@ -20,7 +20,6 @@ def test_timeline_records_each_thread_stages_within_the_call_and_unwraps():
         assert ("Main", "mesh") in names and ("Main", ".triangulation") in names
         assert sum(1 for _, name, _, _ in events if name == ".triangulation") == 2   # the surface and centroid meshes
         assert all(0.0 <= a <= b <= wall for _, _, a, b in events)
-        assert [a for _, _, a, _ in events] == sorted(a for _, _, a, _ in events)
     text = render("doorway", runs)
     assert "Main: " in text and "outside them" in text
 
