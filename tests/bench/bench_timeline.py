@@ -122,6 +122,7 @@ def render(name: str, runs: list[tuple[float, list[Event]]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .bench_child import _analyze_kwargs
     from .bench_probe import memory_probe
     from .bench_workloads import synthetic_workloads
 
@@ -137,9 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown workload(s) {unknown}" if unknown else "--runs must be >= 1")
     for n in names:
         inp = known[n].build()
-        kw: dict[str, Any] = {"pose": inp.pose, "sensor_to_base": inp.sensor_to_base, "sensor_fov": inp.sensor_fov}
-        if args.params:
-            kw["params"] = json.loads(args.params)
+        kw = _analyze_kwargs(inp, json.loads(args.params) if args.params else None)
         before = memory_probe()
         runs = record(inp.points, kw, args.runs)
         print(render(n, runs))
