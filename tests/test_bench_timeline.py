@@ -31,3 +31,12 @@ def test_timeline_counts_overlapping_stages_once_and_steps_not_at_all():
               ("Main", "c", 10.0, 11.0), ("sre_0", "d", 0.0, 30.0)]
     assert _busy(events, "Main") == 9.0           # [0, 8] and [10, 11]
     assert _busy(events, "sre_0") == 30.0
+
+
+def test_workloads_are_selected_by_substring_in_the_benchmark_and_the_timeline():
+    from tests.bench.bench_workloads import select_workloads
+
+    known = ["vlp16_30k", "vlp16_pitched", "ring32_16k", "ring128_260k"]
+    assert select_workloads("ring128", known) == (["ring128_260k"], [])
+    assert select_workloads("vlp16, ring32_16k", known) == (["vlp16_30k", "vlp16_pitched", "ring32_16k"], [])
+    assert select_workloads("ring128,nope", known) == (["ring128_260k"], ["nope"])

@@ -124,18 +124,18 @@ def render(name: str, runs: list[tuple[float, list[Event]]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     from .bench_child import _analyze_kwargs
     from .bench_probe import memory_probe
-    from .bench_workloads import synthetic_workloads
+    from .bench_workloads import select_workloads, synthetic_workloads
 
     known = {w.name: w for w in synthetic_workloads()}
     ap = argparse.ArgumentParser(prog="python -m tests.bench.bench_timeline", description=__doc__.split("\n")[0])
-    ap.add_argument("--only", default="vlp16_30k,ring32_16k", help=f"comma-separated, of {', '.join(known)}")
+    ap.add_argument("--only", default="vlp16_30k,ring32_16k",
+                    help=f"comma-separated substrings of workload names, as for python -m tests.bench (of {', '.join(known)})")
     ap.add_argument("--runs", type=int, default=21)
     ap.add_argument("--params", default=None, help="JSON dict of sre.Params, for every run")
     args = ap.parse_args(argv)
-    names = [n.strip() for n in args.only.split(",") if n.strip()]
-    unknown = [n for n in names if n not in known]
+    names, unknown = select_workloads(args.only, known)
     if unknown or args.runs < 1:
-        ap.error(f"unknown workload(s) {unknown}" if unknown else "--runs must be >= 1")
+        ap.error(f"no workload matches {unknown}" if unknown else "--runs must be >= 1")
     for n in names:
         inp = known[n].build()
         kw = _analyze_kwargs(inp, json.loads(args.params) if args.params else None)

@@ -24,7 +24,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 __all__ = [
     "Workload", "PreparedInput", "ENCLOSURE_HALF_SIDE_M", "CEILING_HEIGHT_M", "KINECT_SENSOR_TO_BASE",
     "SCALING_TARGETS", "SCALING_FOV_DEG", "PLANNER_PITCH_DEG", "enclosed_mixed", "planner_workload", "scaling_lidar", "synthetic_workloads",
-    "real_workloads", "scaling_workloads", "save_input", "load_input", "repo_root", "data_dir",
+    "real_workloads", "scaling_workloads", "save_input", "load_input", "repo_root", "data_dir", "select_workloads",
 ]
 
 #: Half side of the square room around the mixed scene [m].
@@ -281,3 +281,11 @@ def load_input(path: Path) -> PreparedInput:
         return PreparedInput(points=np.ascontiguousarray(z["points"]), pose=z["pose"].copy(),
                              sensor_to_base=z["sensor_to_base"].copy(), sensor_fov=meta["sensor_fov"],
                              info=meta["info"])
+
+
+def select_workloads(only: str, known: Iterable[str]) -> tuple[list[str], list[str]]:
+    """``--only``: the workload names that contain one of ``only``'s comma-separated keys, in ``known``'s
+    order, and the keys that match none (``python -m tests.bench`` and ``bench_timeline`` select alike)."""
+    keys = [k.strip() for k in only.split(",") if k.strip()]
+    names = [n for n in known if any(k in n for k in keys)]
+    return names, [k for k in keys if not any(k in n for n in known)]

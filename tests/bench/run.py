@@ -29,7 +29,7 @@ from .bench_probe import memory_probe
 from .bench_stats import (STAGES, TARGETS, fit_exponent, fmt_ms, format_table, local_exponents, stage_stats,
                           summarize)
 from .bench_workloads import (SCALING_TARGETS, Workload, data_dir, planner_workload, real_workloads, repo_root,
-                              save_input, scaling_workloads, synthetic_workloads)
+                              save_input, scaling_workloads, select_workloads, synthetic_workloads)
 
 __all__ = ["main", "machine_info"]
 
@@ -569,8 +569,8 @@ def main(argv: list[str] | None = None) -> int:
     if opts.quick:
         skipped.append("skipped: scale_1M (--quick)")
     if opts.only:
-        keys = [k.strip() for k in opts.only.split(",") if k.strip()]
-        workloads = [w for w in workloads if any(k in w.name for k in keys)]
+        names, _ = select_workloads(opts.only, [w.name for w in workloads])  # other keys name parts: map, cold...
+        workloads = [w for w in workloads if w.name in names]
     for s in skipped:
         _log(s)
 
