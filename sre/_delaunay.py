@@ -1,16 +1,17 @@
 """Fast 2-D Delaunay triangulation in numba: incremental insertion in BRIO order (qhull as the fallback).
 
 The main path (:func:`_incremental_structure`) inserts the points one by one in a
-*biased randomised insertion order* (Amenta, Choi and Rote 2003: rounds of about doubling
-size, drawn by a fixed hash of the point index, each round along a Hilbert curve), locates
+*biased randomised insertion order* (Amenta, Choi and Rote 2003: rounds growing about eightfold,
+drawn by a fixed hash of the point index, each round along a Hilbert curve), locates
 each point by a visibility walk from the previous one, splits its triangle in three and
 restores the Delaunay condition by Lawson flips. The convex hull is closed by one symbolic
 vertex at infinity (as in CGAL): a hull edge's infinite triangle has the open half-plane
 beyond the edge as its "circumdisk", so points outside the hull need no special case.
 Expected O(n log n) and, unlike a radial sweep, insensitive to the input's structure: on
-lidar rings (circles of equally spaced directions) it does 3 flips per point where a port
-of mapbox's Delaunator sweep did about 15 (measured on a VLP-16 sweep: 0.45 against 0.76
-µs per point; qhull is about 8x slower still). The order is fixed, so results are reproducible.
+lidar rings (circles of equally spaced directions) it did 3 flips per point with doubling rounds
+(3.1-3.6 with the eightfold ones of :func:`_brio_order`, which walk less) where a port of mapbox's
+Delaunator sweep did about 15 (measured on a VLP-16 sweep: 0.45 against 0.76 µs per point; qhull
+is about 8x slower still). The order is fixed, so results are reproducible.
 A triangle is one 64-byte block of vertices and neighbours, indexed unsigned (the comment at
 :func:`_next`; :mod:`sre._numba`): the same triangles, in the same order, as the two-array
 layout they replaced, in 72-75 % of its time (2026-12-21, alternated in one process: 20.3 ->
@@ -202,13 +203,22 @@ def _hilbert_cells(k: int, g: int) -> NDArray[np.int64]:
     return d_of
 
 
+#: log2 of the growth factor of BRIO's rounds (:func:`_brio_order`): each round about 8x the one before.
+_ROUND_BITS = 3
+
+
 @kernel(cache=True, nogil=True)
 def _brio_order(c):
-    """Biased randomised insertion order: rounds of about doubling size, each along a Hilbert curve.
+    """Biased randomised insertion order: rounds growing about eightfold, each along a Hilbert curve.
 
     The points are binned on a g x g grid (about 2 a cell), ordered by their cell's Hilbert index
-    (a counting sort), then, stably, by round: a point is in the last round with probability 1/2,
-    the one before with 1/4, ..., drawn by a fixed hash of its index.
+    (a counting sort), then, stably, by round: a point is in the last round with probability 7/8,
+    the one before with 7/64, ..., drawn by a fixed hash of its index (:data:`_ROUND_BITS` trailing
+    bits of the hash per round). Rounds of eight times the size, against the textbook doubling
+    (2026-12-25, the same triangles up to the diagonal at exact ties, alternated in one process):
+    more flips (3.0 -> 3.3-3.6 a point on lidar directions) but shorter walks along each round's
+    curve and fewer passes over the triangles, 0.90-0.94x the time at 16k-49k points and 0.77-0.81x
+    at 233k-443k (fourfold rounds: 0.90-0.92x and 0.82-0.86x; sixteenfold: 0.89-0.98x and 0.74-0.78x).
     """
     n = c.shape[0]
     lo_x = c[:, 0].min()
@@ -225,15 +235,15 @@ def _brio_order(c):
     sy = g / max(hi_y - lo_y, 1e-300)
     key = np.empty(n, dtype=np.int64)
     n_rounds = 1
-    while (1 << n_rounds) < n:
+    while (1 << (_ROUND_BITS * n_rounds)) < n:
         n_rounds += 1
     rnd = np.empty(n, dtype=np.int64)
     for i in range(n):
         cx = min(int((c[_u(i), 0] - lo_x) * sx), g - 1)
         cy = min(int((c[_u(i), 1] - lo_y) * sy), g - 1)
         key[i] = d_of[_u(cy * g + cx)]
-        # rounds from the end: 0 with probability 1/2, 1 with 1/4, ... (the hash's trailing zeros)
-        rnd[i] = n_rounds - 1 - min(trailing_zeros(_mix(i)), n_rounds - 1)
+        # rounds from the end: 0 with probability 7/8, 1 with 7/64, ... (the hash's trailing zeros)
+        rnd[i] = n_rounds - 1 - min(trailing_zeros(_mix(i)) // _ROUND_BITS, n_rounds - 1)
     # counting sort by Hilbert index, then stable by round
     start = np.zeros(n_keys + 1, dtype=np.int64)
     for i in range(n):

@@ -48,8 +48,11 @@ def _reference_order(c: np.ndarray) -> np.ndarray:
     scale = g / np.maximum(hi - lo, 1e-300)
     cells = np.minimum(((c - lo) * scale).astype(np.int64), g - 1)
     key = np.array([d_of[(int(x), int(y))] for x, y in cells])
-    n_rounds = max(1, math.ceil(math.log2(n))) if n > 1 else 1
-    rnd = np.array([n_rounds - 1 - min(trailing_zeros(_mix(i)), n_rounds - 1) for i in range(n)])
+    bits = dl._ROUND_BITS                      # rounds growing 2^bits-fold: the fewest with 2^(bits r) >= n
+    n_rounds = 1
+    while 2 ** (bits * n_rounds) < n:
+        n_rounds += 1
+    rnd = np.array([n_rounds - 1 - min(trailing_zeros(_mix(i)) // bits, n_rounds - 1) for i in range(n)])
     return np.lexsort((np.arange(n), key, rnd))
 
 
@@ -75,12 +78,14 @@ def test_trailing_zeros_in_python_and_in_a_kernel():
     values = [0, 1, 2, 3, 8, 12, 1 << 40, 1 << 63, _M64] + [_mix(i) for i in range(50)]
     want = [64 if v == 0 else (v & -v).bit_length() - 1 for v in values]
     assert [trailing_zeros(v) for v in values] == want
-    # in a kernel (the insertion order's rounds): the last round holds about half of the points
+    # in a kernel (the insertion order's rounds, eightfold: 4 for 4096 = 8^4 points): the last round holds
+    # about 7/8 of the points, the one before about 7/64
+    assert dl._ROUND_BITS == 3
     n = 4096
     order = dl._brio_order(np.random.default_rng(0).random((n, 2)))
-    rounds = [12 - 1 - min(want_i, 11) for want_i in (trailing_zeros(_mix(i)) for i in range(n))]
-    assert np.array_equal(np.sort(np.array(rounds)), np.array(rounds)[order])
-    assert 0.45 < np.mean(np.array(rounds) == 11) < 0.55
+    rounds = np.array([4 - 1 - min(tz // 3, 3) for tz in (trailing_zeros(_mix(i)) for i in range(n))])
+    assert np.array_equal(np.sort(rounds), rounds[order])
+    assert 0.85 < np.mean(rounds == 3) < 0.90 and 0.08 < np.mean(rounds == 2) < 0.14
 
 
 @pytest.mark.parametrize("n", [10, 500, 20_000])
