@@ -218,7 +218,9 @@ def _brio_order(c):
     (2026-12-25, the same triangles up to the diagonal at exact ties, alternated in one process):
     more flips (3.0 -> 3.3-3.6 a point on lidar directions) but shorter walks along each round's
     curve and fewer passes over the triangles, 0.90-0.94x the time at 16k-49k points and 0.77-0.81x
-    at 233k-443k (fourfold rounds: 0.90-0.92x and 0.82-0.86x; sixteenfold: 0.89-0.98x and 0.74-0.78x).
+    at 233k-443k (fourfold rounds: 0.90-0.92x and 0.82-0.86x; sixteenfold: 0.89-0.98x and 0.74-0.78x;
+    sixteenfold against eightfold head to head: 1.02-1.03x at 27k-49k points, 0.99x at 233k and 0.955x
+    only at 443k, so eightfold at every size; BENCHMARKS.md, "a sixth session").
     """
     n = c.shape[0]
     lo_x = c[:, 0].min()
