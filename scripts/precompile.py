@@ -73,6 +73,25 @@ def build_kernels(calls: set[tuple[str, tuple]]) -> str:
     return run.stdout.strip()
 
 
+def _wire_requests(points, mount, grid) -> None:
+    """A scan as the service's workers get it: decoded from msgpack and JSON (read-only arrays, a signature
+    of their own), for /v1/analyze and for a map's scans."""
+    import numpy as np
+
+    import sre
+    from api import codec
+    from service.map_work import MapScanJob, run_map_scan
+    from service.work import Job, run_job
+
+    for media in (codec.MSGPACK, codec.JSON):
+        scan = {"points": codec.encode_array(np.asarray(points, dtype="<f8"), binary=media == codec.MSGPACK),
+                "sensor_to_base": mount}
+        run_job(Job(codec.dumps({**scan, "grid": grid}, media), media, media, 10**7, 1 << 30, 0.0))
+        state = sre.TerrainMap.from_spec(grid).to_state()
+        run_map_scan(MapScanJob("precompile", state, codec.dumps({**scan, "stamp": 0.0}, media), media, media, 10**7,
+                                1 << 30, 0.0))
+
+
 def main() -> int:
     t0 = time.perf_counter()
     if "sre" in sys.modules:
@@ -102,6 +121,7 @@ def main() -> int:
     for k in range(2):
         m.update(points, pose={"position": [0.1 * k, 0.0, 0.0], "rpy": [0.0, 0.0, 0.0]}, sensor_to_base=mount,
                  stamp=0.1 * k)
+    _wire_requests(points, mount, grid)
     from sre.layers import cell_to_world
 
     cells = np.argwhere(m.layers["feasible/walk"][0] == 1)        # facing +x; the first and last such cells

@@ -168,13 +168,14 @@ def check_answer_size(nbytes: int, binary: bool, limit: int, grid_given: bool) -
 
 
 def warm_up_points() -> np.ndarray:
-    """(N, 3) a level floor 1.7 m below the sensor and a wall 2.5 m ahead, sensor frame [m]."""
+    """(N, 3) a level floor 1.7 m below the sensor and a wall 2.5 m ahead with a 1.2 m wide opening, sensor
+    frame [m]: the modes find a placement (every kernel of a search runs) and the floor goes on through it."""
     g = np.arange(-3.0, 3.0, 0.1)
     fx, fy = np.meshgrid(g + 3.0, g, indexing="xy")
     floor = np.column_stack([fx.ravel(), fy.ravel(), np.full(fx.size, -1.7)])
     wy, wz = np.meshgrid(g, np.arange(-1.7, 0.5, 0.1), indexing="xy")
     wall = np.column_stack([np.full(wy.size, 2.5), wy.ravel(), wz.ravel()])
-    return np.concatenate([floor[floor[:, 0] < 2.5], wall])
+    return np.concatenate([floor[(floor[:, 0] < 2.5) | (np.abs(floor[:, 1]) < 0.6)], wall[np.abs(wall[:, 1]) >= 0.6]])
 
 
 def warm_up() -> dict[str, Any]:
@@ -182,7 +183,9 @@ def warm_up() -> dict[str, Any]:
     return the defaults."""
     t0 = time.perf_counter()
     m = TerrainMap.from_spec(WARM_UP_GRID)           # a map update analyses too, and loads the map's kernels
-    a = m.update(warm_up_points(), stamp=0.0)
+    points = warm_up_points()
+    points.flags.writeable = False                   # as a request's points arrive (api.codec: read-only)
+    a = m.update(points, stamp=0.0, sensor_to_base={"position": [0.0, 0.0, 1.7], "rpy": [0.0, 0.0, 0.0]})
     robot = sre.default_robot()
     return {
         "warm_up_ms": round((time.perf_counter() - t0) * 1e3, 3),

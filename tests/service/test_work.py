@@ -76,3 +76,48 @@ def test_a_grid_side_beyond_any_cell_limit_is_a_422_before_sre_overflows():
     body = msgpack.packb({"points": codec.encode_array(np.zeros((3, 3)), binary=True), "grid": {"size": [1e308, 1.0]}})
     with pytest.raises(InvalidRequestError, match=r"`grid.size` must be at most 1e\+07 m"):
         run_job(Job(body, codec.MSGPACK, codec.MSGPACK, 10, 10**8, 0.0))
+
+
+_WIRE_CHILD = r"""
+import json
+import numpy as np
+import sre
+from sre import _numba as kn
+from api import codec
+from api.example_scan import example_points
+from service.map_work import MapScanJob, run_map_scan
+from service.work import Job, run_job, warm_up
+warm_up()
+warmed = set(kn.JIT_CALLS)
+kn.JIT_CALLS.clear()
+scan = {"points": codec.encode_array(example_points().astype(np.float64), binary=True),
+        "sensor_to_base": {"position": [0.0, 0.0, 1.7], "rpy": [0.0, 0.0, 0.0]}}
+grid = {"size": [6.0, 6.0], "resolution": 0.1, "yaw_bins": 8}
+answer = codec.loads(run_job(Job(codec.dumps({**scan, "grid": grid}, codec.MSGPACK), codec.MSGPACK, codec.MSGPACK,
+                                 10**7, 1 << 30, 0.0)).body, codec.MSGPACK)
+state = sre.TerrainMap.from_spec(grid).to_state()
+run_map_scan(MapScanJob("m", state, codec.dumps({**scan, "stamp": 0.0}, codec.MSGPACK), codec.MSGPACK, codec.MSGPACK,
+                        10**7, 1 << 30, 0.0))
+print(json.dumps({"new": sorted(map(repr, set(kn.JIT_CALLS) - warmed)), "warmed": len(warmed),
+                  "mode": answer["recommended_mode"]}))
+"""
+
+
+def test_the_warm_up_calls_every_kernel_of_a_request_from_the_wire():
+    """Found trying the service from outside: a request's points arrive read-only (decoded from the wire), a
+    signature of their own that neither the warm-up (writeable points) nor the ahead-of-time build had, so every
+    worker's first request imported numba and loaded the kernel: 340 ms instead of 30. On numba's JIT (no
+    compiler for the ahead-of-time build) the warm-up must have called every (kernel, signature) a request calls."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "SRE_KERNELS": "jit", "SRE_KERNELS_RECORD": "1"}
+    run = subprocess.run([sys.executable, "-c", _WIRE_CHILD], env=env, cwd=Path(__file__).resolve().parents[2],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    assert out["warmed"] > 30 and out["mode"] == "walk"
+    assert out["new"] == [], "a request called kernels the worker's warm-up did not"

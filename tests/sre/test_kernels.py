@@ -231,6 +231,12 @@ for kw in ({}, {"sensor": "vlp16"}, {"params": {"threads": 1}}):
 m = sre.TerrainMap.from_spec(grid)
 m.update(pts, pose={"position": [0.0, 0.0, 0.0], "rpy": [0.0, 0.0, 0.0]}, sensor_to_base=mount, stamp=0.0)
 out["map"] = {k: np.asarray(v).tobytes().hex() for k, v in sorted(m.layers.items())}
+from api import codec                       # a request as a worker gets it: read-only points from the wire
+from service.work import Job, run_job
+body = codec.dumps({"points": codec.encode_array(pts, binary=True), "sensor_to_base": mount, "grid": grid,
+                    "layers": ["cost"]}, codec.MSGPACK)
+out["wire"] = codec.loads(run_job(Job(body, codec.MSGPACK, codec.MSGPACK, 10**7, 1 << 30, 0.0)).body,
+                          codec.MSGPACK)["layers"]["cost"]["data"].hex()
 print(json.dumps({"status": kn.kernel_status(), "numba": "numba" in sys.modules,
                   "jit_calls": sorted(map(repr, kn.JIT_CALLS)), "out": out}))
 """
