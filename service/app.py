@@ -166,7 +166,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               executor=settings.executor, warm_up=warm_up,
                               memory_budget_bytes=_memory_budget(settings, app),
                               on_restart=lambda reason: app.state.metrics.restarts.labels(reason).inc(),
-                              start_timeout_s=settings.worker_start_timeout_s)
+                              start_timeout_s=settings.worker_start_timeout_s,
+                              arena_bytes=settings.worker_arena_mb << 20)
     app.state.maps = MapStore(max_maps=settings.max_maps, ttl_s=settings.map_ttl_s, directory=settings.map_dir,
                               max_bytes=settings.max_map_bytes)
     app.state.overlays = OverlayStore()

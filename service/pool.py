@@ -78,6 +78,7 @@ from api.errors import (
     WorkerLostError,
 )
 
+from .frames import ARENA_HALF_BYTES
 from .worker_handles import ProcessHandle, ThreadHandle
 
 __all__ = ["WorkPool", "Ticket", "MAX_START_FAILURES", "SHUTDOWN_GRACE_S", "START_TIMEOUT_S", "JobStats"]
@@ -189,13 +190,15 @@ class WorkPool:
         Called with ``"died"``, ``"timeout"`` or ``"start_failed"`` each time a worker is replaced.
     start_timeout_s : float
         See :data:`START_TIMEOUT_S`.
+    arena_bytes : int
+        Each process worker's shared memory per direction (:mod:`service.frames`); 0: the pipe only.
     """
 
     def __init__(self, *, workers: int, queue_size: int, executor: Literal["process", "thread"] = "process",
                  warm_up: Callable[[], Any] | None = None,
                  memory_budget_bytes: int | Callable[[], int] | None = None,
                  on_restart: Callable[[str], None] | None = None,
-                 start_timeout_s: float = START_TIMEOUT_S) -> None:
+                 start_timeout_s: float = START_TIMEOUT_S, arena_bytes: int = ARENA_HALF_BYTES) -> None:
         if workers < 1 or queue_size < 0:
             raise ValueError(f"need workers >= 1 and queue_size >= 0, got {workers}, {queue_size}")
         if executor not in ("process", "thread"):
@@ -207,6 +210,7 @@ class WorkPool:
         self.memory_budget_bytes = memory_budget_bytes
         self.on_restart = on_restart
         self.start_timeout_s = start_timeout_s
+        self.arena_bytes = arena_bytes
         self.warm_up_result: Any = None
         self.restarts: collections.Counter[str] = collections.Counter()
         self._slots = [_Slot(i) for i in range(workers)]
@@ -374,7 +378,7 @@ class WorkPool:
         slot.reason = slot.reason or "warming up"
         slot.started_at = time.monotonic()
         try:
-            handle = ProcessHandle(self._ctx, slot.index) if self.kind == "process" else ThreadHandle()
+            handle = ProcessHandle(self._ctx, slot.index, self.arena_bytes) if self.kind == "process" else ThreadHandle()
         except OSError as exc:
             self._start_failed(slot, None, f"could not spawn a process: {exc}", None)
             return

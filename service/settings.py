@@ -23,6 +23,10 @@ variable                  default                   meaning
                                                     0 = no memory admission
 ``SRE_SHUTDOWN_GRACE_S``  ``10``                    on shutdown, running jobs get this long, then SIGKILL
 ``SRE_WORKER_START_TIMEOUT_S`` ``120``              longest start of one worker (spawn, imports, warm-up)
+``SRE_WORKER_ARENA_MB``   ``64``                    shared memory per direction between the server and each
+                                                    worker process, for a job's and an answer's large arrays
+                                                    (service.frames; pages taken as used, 8 MiB kept);
+                                                    0 = everything through the worker's pipe
 ``SRE_AUTH_TOKENS``       (empty: auth off)         bearer tokens, comma-separated or a JSON list
 ``SRE_CORS_ORIGINS``      (empty: CORS off)         allowed browser origins, comma-separated or a JSON list
 ``SRE_MAX_MAPS``          ``32``                    terrain maps held at once; beyond: 409 ``too_many_maps``
@@ -94,6 +98,7 @@ class Settings(BaseSettings):
     memory_budget_bytes: NonNegativeInt | None = None
     shutdown_grace_s: NonNegativeFloat = 10.0
     worker_start_timeout_s: PositiveFloat = 120.0
+    worker_arena_mb: NonNegativeInt = Field(64, le=4096)
     auth_tokens: Annotated[list[str], NoDecode] = Field(default_factory=list)
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"

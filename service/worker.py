@@ -13,10 +13,12 @@ It ignores SIGINT (a Ctrl-C in a terminal reaches the whole process group: the s
 when its workers stop), keeps SIGTERM's default (terminate), and runs at a lower priority
 (:data:`WORKER_NICE`) than the server.
 
-Wire protocol (``multiprocessing.connection`` frames, pickle):
+Wire protocol (``multiprocessing.connection`` frames, pickle protocol 5; the large buffers of a
+job and of a result cross in the shared-memory arena of :mod:`service.frames`, whose descriptor
+the server sends first, over the pipe, when ``main`` is given an arena size):
 
-- request: one frame, ``pickle((fn, args))``; the worker runs ``fn(*args)``;
-- reply: two frames, ``pickle(info)`` then ``pickle(result)``, where ``info`` is a dict with
+- request: one frame, ``(fn, args)``; the worker runs ``fn(*args)``;
+- reply: two frames, ``pickle(info)`` then the result, where ``info`` is a dict with
   ``ok`` (False: ``result`` is the exception), ``traceback`` (text, for errors), ``rss_bytes``
   (the worker's resident set before the job), ``idle_anon_bytes`` (its anonymous memory then)
   and ``peak_bytes`` (its peak resident set during the job above ``rss_bytes``, None where
@@ -43,10 +45,12 @@ import sys
 import threading
 import time
 import traceback
+from multiprocessing import reduction
 from typing import Any
 
 from sre.allocator import DEFAULT_PAD_BYTES, release_freed_memory, retain_freed_memory
 
+from . import frames
 from .memory import read_status
 
 __all__ = ["main", "PARENT_POLL_S", "SETTLE_SLACK_BYTES", "JobMemory", "die_with_parent"]
@@ -121,25 +125,25 @@ class JobMemory:
         return True
 
 
-def _run(data: bytes) -> tuple[bool, Any, str | None]:
+def _run(data: bytes, arena: frames.Arena | None = None) -> tuple[bool, Any, str | None]:
     try:
-        fn, args = pickle.loads(data)
+        fn, args = frames.loads(data, arena, frames.TO_WORKER)
         return True, fn(*args), None
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to the server, which decides
         return False, exc, traceback.format_exc()
 
 
-def _dump(ok: bool, value: Any, tb: str | None) -> tuple[bool, bytes, str | None]:
+def _dump(ok: bool, value: Any, tb: str | None, arena: frames.Arena | None = None) -> tuple[bool, bytes, str | None]:
     try:
-        return ok, pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL), tb
+        return ok, frames.dumps(value, arena, frames.TO_SERVER), tb
     except Exception as exc:  # noqa: BLE001 - an unpicklable result or exception is reported as one
         err = RuntimeError(f"the worker could not send its {'result' if ok else 'error'} back: "
                            f"{type(exc).__name__}: {exc}")
         return False, pickle.dumps(err), (tb or "") + traceback.format_exc()
 
 
-def serve(conn: Any) -> None:
-    """Answer jobs from `conn` until it closes."""
+def serve(conn: Any, arena: frames.Arena | None = None) -> None:
+    """Answer jobs from `conn` until it closes (large buffers through `arena`, if any)."""
     mem = JobMemory()                  # freed pages kept for the next stage and job (sre.allocator)
     while True:
         mem.settle()
@@ -149,9 +153,9 @@ def serve(conn: Any) -> None:
             data = conn.recv_bytes()
         except (EOFError, OSError):
             return
-        ok, value, tb = _run(data)
+        ok, value, tb = _run(data, arena)
         del data
-        ok, payload, tb = _dump(ok, value, tb)
+        ok, payload, tb = _dump(ok, value, tb, arena)
         del value
         after = mem.status()
         peak = after.get("VmHWM", 0) - before.get("VmRSS", 0) if mem.can_reset_peak and before else None
@@ -165,9 +169,12 @@ def serve(conn: Any) -> None:
         del payload
 
 
-def main(conn: Any, parent_pid: int) -> None:
-    """Entry point of a spawned worker (``multiprocessing.Process(target=main, args=(conn, os.getpid()))``)."""
+def main(conn: Any, parent_pid: int, arena_bytes: int = 0) -> None:
+    """Entry point of a spawned worker (``multiprocessing.Process(target=main, args=(conn, os.getpid(), n))``);
+    ``arena_bytes`` > 0: the server sends the descriptor of a :class:`service.frames.Arena` of halves of that size
+    first."""
     die_with_parent(parent_pid)
+    arena = frames.Arena.attach(reduction.recv_handle(conn), arena_bytes) if arena_bytes > 0 else None
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         os.nice(WORKER_NICE)
@@ -175,6 +182,8 @@ def main(conn: Any, parent_pid: int) -> None:
         pass
     threading.Thread(target=_watch_parent, args=(parent_pid,), name="sre-parent-watchdog", daemon=True).start()
     try:
-        serve(conn)
+        serve(conn, arena)
     finally:
         conn.close()
+        if arena is not None:
+            arena.close()

@@ -10,23 +10,35 @@ from __future__ import annotations
 import os
 import pickle
 import signal
+from multiprocessing import reduction
 from typing import Any, Callable
 
+from . import frames
 from . import worker as worker_process
 
 __all__ = ["ProcessHandle", "ThreadHandle"]
 
 
 class ProcessHandle:
-    """One spawned worker process and the parent's end of its pipe."""
+    """One spawned worker process, the parent's end of its pipe and their shared-memory arena
+    (:mod:`service.frames`: a job's and a reply's large arrays cross there, not through the pipe)."""
 
     kind = "process"
 
-    def __init__(self, ctx: Any, index: int) -> None:
+    def __init__(self, ctx: Any, index: int, arena_bytes: int = frames.ARENA_HALF_BYTES) -> None:
         parent_conn, child_conn = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=worker_process.main, args=(child_conn, os.getpid()),
+        self.arena = frames.Arena.create(arena_bytes) if arena_bytes > 0 else None
+        half = 0 if self.arena is None else self.arena.half_bytes
+        self.proc = ctx.Process(target=worker_process.main, args=(child_conn, os.getpid(), half),
                                 name=f"sre-worker-{index}", daemon=True)
-        self.proc.start()
+        try:
+            self.proc.start()
+            if self.arena is not None:   # the worker maps it first thing (worker.main)
+                reduction.send_handle(parent_conn, self.arena.fd, self.proc.pid)
+        except BaseException:
+            if self.arena is not None:
+                self.arena.close()
+            raise
         child_conn.close()            # the child holds the only other end: its death is EOF here
         self.conn = parent_conn
         self.pid = self.proc.pid
@@ -34,9 +46,9 @@ class ProcessHandle:
 
     def exchange(self, fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[dict[str, Any], Any]:
         """Send one job and wait for its reply (runs on a pipe thread). Raises EOFError / OSError if the worker dies."""
-        self.conn.send_bytes(pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL))
+        self.conn.send_bytes(frames.dumps((fn, args), self.arena, frames.TO_WORKER))
         info = pickle.loads(self.conn.recv_bytes())
-        return info, pickle.loads(self.conn.recv_bytes())
+        return info, frames.loads(self.conn.recv_bytes(), self.arena, frames.TO_SERVER)
 
     def kill(self) -> None:
         try:
@@ -58,6 +70,8 @@ class ProcessHandle:
 
     def close(self) -> None:
         self.conn.close()
+        if self.arena is not None:
+            self.arena.close()
 
 
 class ThreadHandle:

@@ -26,6 +26,7 @@ from .bench_child import ALLOCATOR_NOTES, ALLOCATORS
 from .bench_cold import render as cold_render
 from .bench_map import render as map_render
 from .bench_probe import memory_probe
+from .bench_service import render as server_render
 from .bench_stats import (STAGES, TARGETS, fit_exponent, fmt_ms, format_table, local_exponents, stage_stats,
                           summarize)
 from .bench_workloads import (SCALING_TARGETS, Workload, data_dir, planner_workload, real_workloads, repo_root,
@@ -521,6 +522,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--no-planner", action="store_true")
     ap.add_argument("--no-map", action="store_true", help="do not time terrain-map updates (tests.bench.bench_map)")
     ap.add_argument("--no-cold", action="store_true", help="do not time fresh processes (tests.bench.bench_cold)")
+    ap.add_argument("--no-server", action="store_true",
+                    help="do not time requests through real servers (tests.bench.bench_service)")
     ap.add_argument("--allocator", choices=ALLOCATORS, default=ALLOCATORS[0],
                     help="'served' (default): freed memory kept between runs as the service's workers keep it "
                          "between jobs (service.worker.JobMemory); 'glibc': the C allocator's defaults")
@@ -610,6 +613,11 @@ def main(argv: list[str] | None = None) -> int:
         result["map"] = _map_updates(opts)
         text += "\n\n" + (map_render(result["map"]) if "median_ms" in result["map"] else
                            f"Terrain map update: FAILED {result['map'].get('error')}")
+    if not opts.no_server and (not opts.only or "server" in opts.only):
+        result["server"] = _child_json(["tests.bench.bench_service", "--json", "--runs", str(max(3, 2 * opts.runs)),
+                                        "--warmup", str(max(1, opts.warmup))], "requests through real servers", opts)
+        text += "\n\n" + (server_render(result["server"]) if "median_ms" in result["server"] else
+                           f"Service, all in: FAILED {result['server'].get('error')}")
     if not opts.no_cold and (not opts.only or "cold" in opts.only):
         result["cold"] = _child_json(["tests.bench.bench_cold", "--json", "--processes", "3"], "cold start", opts)
         text += "\n\n" + (cold_render(result["cold"]) if "first_s" in result["cold"] else
