@@ -91,10 +91,11 @@ class Arena:
     """
 
     def __init__(self, fd: int, half_bytes: int) -> None:
-        self.fd = fd
+        self.fd = -1                     # owned once mapped (a failed mapping leaves `fd` to the caller)
         self.half_bytes = int(half_bytes)
         self._map = mmap.mmap(fd, 2 * self.half_bytes)
         self._view = memoryview(self._map)
+        self.fd = fd
 
     @classmethod
     def create(cls, half_bytes: int = ARENA_HALF_BYTES) -> "Arena | None":
@@ -124,6 +125,12 @@ class Arena:
         if self.fd >= 0:
             os.close(self.fd)
             self.fd = -1
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except OSError:
+            pass
 
     def dumps(self, obj: Any, half: int) -> bytes:
         """`obj` as a frame whose large buffers are in `half` (:data:`TO_WORKER` or :data:`TO_SERVER`)."""

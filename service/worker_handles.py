@@ -36,6 +36,11 @@ class ProcessHandle:
             if self.arena is not None:   # the worker maps it first thing (worker.main)
                 reduction.send_handle(parent_conn, self.arena.fd, self.proc.pid)
         except BaseException:
+            if self.proc.pid is not None:    # started, but without its arena it would wait for it forever
+                self.proc.kill()
+                self.proc.join(5.0)
+            for end in (parent_conn, child_conn):
+                end.close()
             if self.arena is not None:
                 self.arena.close()
             raise
