@@ -27,8 +27,9 @@ __all__ = ["MapScanJob", "MapScanResult", "run_map_scan", "map_answer", "estimat
            "STATE_COPIES"]
 
 STATE_COPIES = 4.0
-"""Copies of a map's state and layers one scan holds at its peak: the server's pickled job, the
-worker's unpickled state, its new state and layers, and the pickled result on the way back."""
+"""Copies of a map's state and layers one scan holds at its peak: the job on its way (in the worker's
+shared-memory arena, :mod:`service.frames`, or its pipe), the worker's unpickled state, its new state
+and layers, and the result on its way back."""
 
 
 def estimate_map_scan_bytes(body: bytes, media_type: str, response_type: str, *, max_points: int,

@@ -77,6 +77,11 @@ def test_what_does_not_fit_goes_in_the_pickle():
         assert all(np.array_equal(got[k], v) for k, v in sent.items())
         tiny = small.dumps({"x": np.arange(10.0), "s": b"abc"}, frames.TO_WORKER)   # nothing worth the arena
         assert tiny[:1] == b"\x80" and pickle.loads(tiny)["s"] == b"abc"
+        reply = Reply(state={}, body=b"z" * 1_500_000, note="big")       # a body larger than the half
+        frame = small.dumps(reply, frames.TO_SERVER)
+        assert frame[:1] == b"\x80" and len(frame) > 1_500_000
+        got = small.loads(frame, frames.TO_SERVER)
+        assert type(got.body) is bytes and got.body == reply.body and got.note == "big"
     finally:
         small.close()
 
