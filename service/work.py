@@ -24,11 +24,13 @@ from sre.robot import RobotProfile
 
 from .memory import MODEL, MemoryModel
 
-__all__ = ["Job", "JobResult", "run_job", "warm_up", "WARM_UP_GRID", "estimate_job_bytes", "layer_bytes",
-           "check_answer_size"]
+__all__ = ["Job", "JobResult", "run_job", "warm_up", "WARM_UP_GRID", "WARM_UP_SPACING_M", "estimate_job_bytes",
+           "layer_bytes", "check_answer_size"]
 
-WARM_UP_GRID = {"size": [2.0, 2.0], "resolution": 0.2, "yaw_bins": 4}
-"""A small grid for the warm-up analysis (imports and first-call costs, not a benchmark)."""
+WARM_UP_GRID = {"size": [20.0, 20.0], "resolution": 0.1, "yaw_bins": 16}
+"""The warm-up's map: a typical one, so that the first request finds its working memory in place."""
+WARM_UP_SPACING_M = 0.04
+"""Point spacing of the warm-up's scan [m] (18,660 points: a working set like a 30k sweep's)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,23 +169,27 @@ def check_answer_size(nbytes: int, binary: bool, limit: int, grid_given: bool) -
             field="grid" if grid_given else "layers")
 
 
-def warm_up_points() -> np.ndarray:
-    """(N, 3) a level floor 1.7 m below the sensor and a wall 2.5 m ahead with a 1.2 m wide opening, sensor
-    frame [m]: the modes find a placement (every kernel of a search runs) and the floor goes on through it."""
-    g = np.arange(-3.0, 3.0, 0.1)
-    fx, fy = np.meshgrid(g + 3.0, g, indexing="xy")
+def warm_up_points(spacing: float = 0.1) -> np.ndarray:
+    """(N, 3) a level floor 1.7 m below the sensor and a wall 2.5 m ahead with a 1.2 m wide opening, points
+    `spacing` [m] apart, sensor frame [m]: the modes find a placement (every kernel of a search runs) and the
+    floor goes on through it. 2,976 points at the default spacing."""
+    g = np.arange(-3.0, 3.0, spacing)
+    fx, fy = np.meshgrid(np.arange(0.0, 6.0, spacing), g, indexing="xy")
     floor = np.column_stack([fx.ravel(), fy.ravel(), np.full(fx.size, -1.7)])
-    wy, wz = np.meshgrid(g, np.arange(-1.7, 0.5, 0.1), indexing="xy")
+    wy, wz = np.meshgrid(g, np.arange(-1.7, 0.5, spacing), indexing="xy")
     wall = np.column_stack([np.full(wy.size, 2.5), wy.ravel(), wz.ravel()])
     return np.concatenate([floor[(floor[:, 0] < 2.5) | (np.abs(floor[:, 1]) < 0.6)], wall[np.abs(wall[:, 1]) >= 0.6]])
 
 
 def warm_up() -> dict[str, Any]:
-    """Run one small map update (an analysis and a fusion: a worker's imports and caches are then ready) and
-    return the defaults."""
+    """Run one map update of a typical size (an analysis and a fusion of :data:`WARM_UP_SPACING_M`-spaced
+    points into a :data:`WARM_UP_GRID` map) and return the defaults: a worker's imports, kernels and working
+    memory are then ready, so that its first request costs what the next ones do (measured 2026-12-25: the
+    first 30k analysis after a 2 x 2 m warm-up took 65-138 ms against 45 for the next; after this one 43-49
+    ms; the warm-up itself 114-157 ms instead of 26-89)."""
     t0 = time.perf_counter()
     m = TerrainMap.from_spec(WARM_UP_GRID)           # a map update analyses too, and loads the map's kernels
-    points = warm_up_points()
+    points = warm_up_points(WARM_UP_SPACING_M)
     points.flags.writeable = False                   # as a request's points arrive (api.codec: read-only)
     a = m.update(points, stamp=0.0, sensor_to_base={"position": [0.0, 0.0, 1.7], "rpy": [0.0, 0.0, 0.0]})
     robot = sre.default_robot()
