@@ -174,13 +174,13 @@ def main(conn: Any, parent_pid: int, arena_bytes: int = 0) -> None:
     ``arena_bytes`` > 0: the server sends the descriptor of a :class:`service.frames.Arena` of halves of that size
     first."""
     die_with_parent(parent_pid)
-    arena = frames.Arena.attach(reduction.recv_handle(conn), arena_bytes) if arena_bytes > 0 else None
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         os.nice(WORKER_NICE)
     except OSError:
         pass
     threading.Thread(target=_watch_parent, args=(parent_pid,), name="sre-parent-watchdog", daemon=True).start()
+    arena = frames.Arena.attach(reduction.recv_handle(conn), arena_bytes) if arena_bytes > 0 else None
     try:
         serve(conn, arena)
     finally:
