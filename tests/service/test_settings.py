@@ -23,6 +23,7 @@ def test_defaults_need_no_configuration():
     assert (s.host, s.port, s.executor, s.queue_size) == ("127.0.0.1", 8000, "process", (s.workers + 1) // 2)
     assert s.workers == default_workers() and 1 <= s.workers <= 8
     assert s.memory_budget_bytes is None and s.shutdown_grace_s == 10.0 and s.worker_start_timeout_s == 120.0
+    assert s.worker_arena_mb == 64
     assert s.max_body_bytes == DEFAULT_MAX_BODY_BYTES == 64 * 2**20 and s.max_points == 2_000_000
     assert not s.auth_enabled and s.cors_origins == [] and s.capacity == s.workers + (s.workers + 1) // 2
 
@@ -34,7 +35,9 @@ def test_environment_is_read_with_the_prefix(monkeypatch):
     monkeypatch.setenv("SRE_AUTH_TOKENS", "alpha, beta")
     monkeypatch.setenv("SRE_CORS_ORIGINS", '["http://localhost:3000"]')
     monkeypatch.setenv("SRE_REQUEST_TIMEOUT_S", "2.5")
+    monkeypatch.setenv("SRE_WORKER_ARENA_MB", "0")
     s = Settings()
+    assert s.worker_arena_mb == 0
     assert (s.workers, s.queue_size, s.executor, s.request_timeout_s) == (3, 0, "thread", 2.5)
     assert s.auth_tokens == ["alpha", "beta"] and s.auth_enabled and s.cors_origins == ["http://localhost:3000"]
     assert "alpha" not in str(s.public())
@@ -42,7 +45,8 @@ def test_environment_is_read_with_the_prefix(monkeypatch):
 
 @pytest.mark.parametrize("name, value", [("SRE_WORKERS", "0"), ("SRE_WORKERS", "many"), ("SRE_EXECUTOR", "fork"),
                                          ("SRE_MAX_BODY_BYTES", "-1"), ("SRE_REQUEST_TIMEOUT_S", "0"),
-                                         ("SRE_AUTH_TOKENS", '["has space"]'), ("SRE_PORT", "70000")])
+                                         ("SRE_AUTH_TOKENS", '["has space"]'), ("SRE_PORT", "70000"),
+                                         ("SRE_WORKER_ARENA_MB", "-1"), ("SRE_WORKER_ARENA_MB", "5000")])
 def test_bad_values_fail_loudly(monkeypatch, name, value):
     monkeypatch.setenv(name, value)
     with pytest.raises(ValidationError):
