@@ -3,7 +3,7 @@
 A terrain-map scan sends the map's state to a worker (2.3 MB for 20 x 20 m at 0.1 m) and gets
 the new state and layers back (5.3 MB). Inside the pickle, over the worker's pipe, 5 MB took
 9-12 ms on the 2-core VM (socket copies, page faults of fresh buffers); copied through shared
-memory, 0.8 ms (BENCHMARKS.md, "The service's own time"). So each process worker has an
+memory, 0.8 ms (BENCHMARKS.md, "a seventh session: the service's own time"). So each process worker has an
 :class:`Arena`: one anonymous shared-memory file (Linux ``memfd_create``, handed to the worker
 over its pipe) that both processes map, in two halves: :data:`TO_WORKER` and :data:`TO_SERVER`.
 

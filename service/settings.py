@@ -52,6 +52,8 @@ from pydantic import (Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, Po
                       model_validator)
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from .frames import ARENA_HALF_BYTES
+
 __all__ = ["Settings", "DEFAULT_MAX_BODY_BYTES", "DEFAULT_MAX_POINTS", "DEFAULT_MAX_ANSWER_BYTES", "default_workers"]
 
 DEFAULT_MAX_BODY_BYTES = 64 * 1024 * 1024
@@ -98,7 +100,7 @@ class Settings(BaseSettings):
     memory_budget_bytes: NonNegativeInt | None = None
     shutdown_grace_s: NonNegativeFloat = 10.0
     worker_start_timeout_s: PositiveFloat = 120.0
-    worker_arena_mb: NonNegativeInt = Field(64, le=4096)
+    worker_arena_mb: NonNegativeInt = Field(ARENA_HALF_BYTES >> 20, le=4096)
     auth_tokens: Annotated[list[str], NoDecode] = Field(default_factory=list)
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
