@@ -9,8 +9,9 @@ over its pipe) that both processes map, in two halves: :data:`TO_WORKER` and :da
 
 A frame is an object pickled with protocol 5. Every contiguous buffer of at least
 :data:`MIN_BUFFER_BYTES` (a numpy array's data, and a ``bytes`` field of a dataclass: a job's
-request body, an encoded answer) that fits in the sender's half is copied there instead of into the pickle; the frame is then ``b"A" + pickle((spans, data))``, ``spans`` the
-buffers' (offset, length) in the arena. The receiver copies them out at once, so what it gets
+request body, an encoded answer) that fits in the sender's half is copied there instead of
+into the pickle; the frame is then ``b"A" + pickle((spans, data))``, ``spans`` the buffers'
+(offset, length) in the arena. The receiver copies them out at once, so what it gets
 owns its memory. Jobs and replies alternate on one pipe, so a half is written by one side and
 read by the other, one message at a time. Anything else (small or non-contiguous buffers,
 buffers that do not fit, no arena: a thread worker, or a system without ``memfd_create``) goes

@@ -378,7 +378,8 @@ class WorkPool:
         slot.reason = slot.reason or "warming up"
         slot.started_at = time.monotonic()
         try:
-            handle = ProcessHandle(self._ctx, slot.index, self.arena_bytes) if self.kind == "process" else ThreadHandle()
+            handle = (ProcessHandle(self._ctx, slot.index, self.arena_bytes) if self.kind == "process"
+                      else ThreadHandle())
         except OSError as exc:
             self._start_failed(slot, None, f"could not spawn a process: {exc}", None)
             return

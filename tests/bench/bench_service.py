@@ -107,12 +107,12 @@ def render(r: dict[str, Any]) -> str:
     f = r["first_ms"]["arena"]
     lines.append("first request of each kind on a server just ready: " + ", ".join(
         f"{kind} {f[kind]['round_trip']:.1f} ms (worker {f[kind]['worker']:.1f})" for kind in KINDS if kind in f))
-    m = med["arena"]["map scan"]
+    m, an = med["arena"]["map scan"], med["arena"]["analyze"]
+    limit_pct = r["targets"]["overhead_pct"]
     lines.append(f"map update all in {m['round_trip']:.1f} ms (target <= {r['targets']['map_ms']:g}: "
                  f"{ok(m['round_trip'] <= r['targets']['map_ms'])}); overhead of the 30k analysis "
-                 f"{100 * med['arena']['analyze']['overhead'] / med['arena']['analyze']['worker']:.1f} % "
-                 f"(target <= {r['targets']['overhead_pct']:g} %: "
-                 f"{ok(med['arena']['analyze']['overhead'] <= r['targets']['overhead_pct'] / 100 * med['arena']['analyze']['worker'])})")
+                 f"{100 * an['overhead'] / an['worker']:.1f} % (target <= {limit_pct:g} %: "
+                 f"{ok(an['overhead'] <= limit_pct / 100 * an['worker'])})")
     return "\n".join(lines)
 
 
